@@ -1,0 +1,1 @@
+"""buddydrone mission package."""

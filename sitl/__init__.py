@@ -1,0 +1,1 @@
+"""buddydrone sitl package."""
