@@ -1,0 +1,111 @@
+"""PX4 flight modes and their HEARTBEAT encoding.
+
+Why its own module: the encoding (``custom_mode = main << 16 | sub << 24``,
+``src/modules/commander/px4_custom_mode.h``) is used by the mock autopilot
+to send HEARTBEAT/CURRENT_MODE, to decode DO_SET_MODE, and by tests that
+check the wire; one table keeps them consistent.
+"""
+
+from __future__ import annotations
+
+import enum
+
+
+class MainMode(enum.IntEnum):
+    MANUAL = 1
+    ALTCTL = 2
+    POSCTL = 3
+    AUTO = 4
+    ACRO = 5
+    OFFBOARD = 6
+    STABILIZED = 7
+
+
+class AutoSubMode(enum.IntEnum):
+    READY = 1
+    TAKEOFF = 2
+    LOITER = 3
+    MISSION = 4
+    RTL = 5
+    LAND = 6
+    FOLLOW_TARGET = 8
+    PRECLAND = 9
+    VTOL_TAKEOFF = 10
+
+
+class FlightMode(enum.Enum):
+    """The modes the mock flies, with (main, sub) as PX4 encodes them."""
+
+    MANUAL = (MainMode.MANUAL, 0)
+    ALTCTL = (MainMode.ALTCTL, 0)
+    POSCTL = (MainMode.POSCTL, 0)
+    STABILIZED = (MainMode.STABILIZED, 0)
+    ACRO = (MainMode.ACRO, 0)
+    OFFBOARD = (MainMode.OFFBOARD, 0)
+    TAKEOFF = (MainMode.AUTO, AutoSubMode.TAKEOFF)
+    LOITER = (MainMode.AUTO, AutoSubMode.LOITER)
+    MISSION = (MainMode.AUTO, AutoSubMode.MISSION)
+    RTL = (MainMode.AUTO, AutoSubMode.RTL)
+    LAND = (MainMode.AUTO, AutoSubMode.LAND)
+    FOLLOW_TARGET = (MainMode.AUTO, AutoSubMode.FOLLOW_TARGET)
+    PRECLAND = (MainMode.AUTO, AutoSubMode.PRECLAND)
+
+    @property
+    def custom_mode(self) -> int:
+        main, sub = self.value
+        return (int(main) << 16) | (int(sub) << 24)
+
+    @property
+    def px4_name(self) -> str:
+        """Name as PX4/QGC show it, e.g. ``AUTO.LOITER``."""
+        main, sub = self.value
+        if main == MainMode.AUTO:
+            return f"AUTO.{AutoSubMode(sub).name}"
+        return MainMode(main).name
+
+    @property
+    def is_auto(self) -> bool:
+        return self.value[0] == MainMode.AUTO
+
+    @classmethod
+    def from_main_sub(cls, main: int, sub: int) -> "FlightMode | None":
+        """Decode DO_SET_MODE's param2/param3; ``None`` for a mode PX4 would not know."""
+        main, sub = int(main), int(sub)
+        if main == MainMode.AUTO and sub == 0:
+            sub = AutoSubMode.LOITER  # PX4 treats bare AUTO as AUTO.LOITER
+        for mode in cls:
+            m, s = mode.value
+            if int(m) == main and (int(s) == sub or (main != MainMode.AUTO)):
+                return mode
+        return None
+
+    @classmethod
+    def from_custom_mode(cls, custom_mode: int) -> "FlightMode | None":
+        return cls.from_main_sub((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+
+
+# MAV_MODE_FLAG bits as PX4 fills base_mode (commander's mavlink heartbeat).
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_TEST_ENABLED = 2
+MAV_MODE_FLAG_AUTO_ENABLED = 4
+MAV_MODE_FLAG_GUIDED_ENABLED = 8
+MAV_MODE_FLAG_STABILIZE_ENABLED = 16
+MAV_MODE_FLAG_HIL_ENABLED = 32
+MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+
+def base_mode_for(mode: FlightMode, armed: bool) -> int:
+    """base_mode as PX4 sends it: AUTO.LOITER disarmed gives 29, as recorded on SIH."""
+    flags = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if mode in (FlightMode.MANUAL, FlightMode.ACRO, FlightMode.STABILIZED, FlightMode.ALTCTL, FlightMode.POSCTL):
+        flags |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    if mode in (FlightMode.STABILIZED, FlightMode.ALTCTL, FlightMode.POSCTL) or mode.is_auto or mode == FlightMode.OFFBOARD:
+        flags |= MAV_MODE_FLAG_STABILIZE_ENABLED
+    if mode == FlightMode.POSCTL or mode.is_auto or mode == FlightMode.OFFBOARD:
+        flags |= MAV_MODE_FLAG_GUIDED_ENABLED
+    if mode.is_auto or mode == FlightMode.OFFBOARD:
+        flags |= MAV_MODE_FLAG_AUTO_ENABLED
+    if armed:
+        flags |= MAV_MODE_FLAG_SAFETY_ARMED
+    return flags
