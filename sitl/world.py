@@ -284,7 +284,6 @@ def scenario_overhanging_tree() -> Scenario:
     """
     w = street(StreetLayout(road_east_min_m=-9.0, kerb_east_m=-4.0, footpath_east_max_m=3.0))
     w.add(tree(4.2, -2.2, overhang_east_m=2.0, canopy_bottom_m=1.5))
-    w.add(wall(-30.0, 80.0, 5.0, 6.0))
     return Scenario("overhanging-tree", w, 0.0, 0.0, _drone_behind(0.0, 0.0), expected_heading="right",
                     description="tree on the left overhangs the footpath ahead of the VIP")
 
