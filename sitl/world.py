@@ -308,7 +308,7 @@ def scenario_crowd() -> Scenario:
     Expected: left.
     """
     w = street(StreetLayout(road_east_min_m=-14.0, kerb_east_m=-6.0, footpath_east_max_m=6.0))
-    for i, (n, e) in enumerate([(3.0, 0.2), (3.3, 1.0), (3.6, 1.9), (2.9, 2.7), (4.2, 0.6), (4.0, 2.3)]):
+    for i, (n, e) in enumerate([(2.0, 0.15), (2.3, 0.9), (2.5, 1.7), (1.9, 2.5), (3.2, 0.6), (3.0, 2.2)]):
         w.add(pedestrian(n, e, SHIRT_COLOURS[i % len(SHIRT_COLOURS)], name=f"pedestrian {i}"))
     return Scenario("crowd", w, 0.0, 0.0, _drone_behind(0.0, 0.0), expected_heading="left",
                     description="pedestrians ahead in the centre and on the right")
@@ -317,9 +317,9 @@ def scenario_crowd() -> Scenario:
 def scenario_blocked_path() -> Scenario:
     """A road closure: barriers across the whole way ahead.  Expected: re-route."""
     w = street(StreetLayout(road_east_min_m=-8.0, kerb_east_m=-2.5, footpath_east_max_m=3.0))
-    w.add(barrier(2.8, -8.0, -2.4, "barrier road"))
-    w.add(barrier(3.0, -2.55, 0.6, "barrier footpath"))
-    w.add(barrier(2.9, 0.45, 6.0, "barrier verge"))
+    w.add(barrier(2.1, -8.0, -2.4, "barrier road"))
+    w.add(barrier(2.3, -2.55, 0.6, "barrier footpath"))
+    w.add(barrier(2.2, 0.45, 6.0, "barrier verge"))
     return Scenario("blocked-path", w, 0.0, 0.0, _drone_behind(0.0, 0.0), expected_heading=None, expected_reroute=True,
                     description="barriers across footpath, road and verge")
 

@@ -1,0 +1,451 @@
+"""The mock autopilot's navigator: what AUTO.* modes fly (PX4's ``navigator`` module).
+
+Why it is separate from commander: commander decides *which* mode flies
+(arming, failsafes), the navigator decides *where* the mode flies (takeoff
+climb, hold point, mission legs, return path, landing descent), and hands a
+:class:`TrajectorySetpoint` to the position controller every cycle.
+
+The behaviours follow what real PX4 SITL recorded (px4-sih-traces):
+takeoff hands over to Hold at about MIS_TAKEOFF_ALT - 0.3 m while still
+climbing; waypoints count as reached inside NAV_ACC_RAD while still moving
+(the trajectory is re-targeted, which cuts the corner); RTL climbs to a
+cone-limited altitude first, then returns, then lands without a pause at
+RTL_DESCEND_ALT (RTL_LAND_DELAY = 0); landing slows to MPC_LAND_SPEED below
+MPC_LAND_ALT2 and to MPC_LAND_CRWL below MPC_LAND_ALT3.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.mission_items import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MissionItem,
+)
+from sitl.geodesy import LocalFrame
+from sitl.position_control import TrajectorySetpoint
+from sitl.px4_modes import FlightMode
+from sitl.px4_params import ParameterStore
+from sitl.status import (
+    LANDED_IN_AIR,
+    LANDED_LANDING,
+    LANDED_ON_GROUND,
+    LANDED_TAKEOFF,
+    SEVERITY_INFO,
+    VehicleStatus,
+)
+from sitl.trajectory import AutoTrajectory, MotionLimits
+
+# Supported mission item commands (others are refused at upload, like PX4's feasibility check).
+SUPPORTED_MISSION_COMMANDS = {
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_DO_CHANGE_SPEED,
+}
+
+
+class Phase(enum.Enum):
+    IDLE = "idle"
+    SPOOLUP = "spoolup"
+    CLIMB = "climb"
+    HOLD = "hold"
+    GOTO = "goto"
+    RTL_CLIMB = "rtl_climb"
+    RTL_RETURN = "rtl_return"
+    DESCEND = "descend"
+    MISSION_ITEM = "mission_item"
+    MISSION_WAIT = "mission_wait"
+
+
+@dataclass
+class MissionProgress:
+    """What MISSION_CURRENT / MISSION_ITEM_REACHED report."""
+
+    current_seq: int = 0
+    last_reached_seq: int = -1
+    finished: bool = False
+    started: bool = False
+
+
+class Navigator:
+    """Produces setpoints for the AUTO modes; one instance per vehicle."""
+
+    def __init__(self, params: ParameterStore, frame: LocalFrame, dt_s: float) -> None:
+        self.params = params
+        self.frame = frame
+        self.dt_s = dt_s
+        self.trajectory = AutoTrajectory(dt_s)
+        self.phase = Phase.IDLE
+        self.mission: list[MissionItem] = []
+        self.progress = MissionProgress()
+        self._takeoff_target: np.ndarray | None = None
+        self._yaw_sp = math.nan
+        self._phase_started_s = 0.0
+        self._hold_until_s = math.nan
+        self._mission_cruise_m_s: float | None = None
+        self._mode: FlightMode | None = None
+        self._descend_xy: np.ndarray | None = None
+        self.events: list[str] = []  # "mission_finished", "rtl_requested", "landed_request"
+
+    # --- limits ---------------------------------------------------------------------------
+    def _limits(self, cruise_m_s: float | None = None) -> MotionLimits:
+        p = self.params
+        return MotionLimits(
+            horizontal_speed_m_s=cruise_m_s or self._mission_cruise_m_s or p["MPC_XY_CRUISE"],
+            up_speed_m_s=p["MPC_Z_V_AUTO_UP"],
+            down_speed_m_s=p["MPC_Z_V_AUTO_DN"],
+            horizontal_accel_m_s2=p["MPC_ACC_HOR"],
+            up_accel_m_s2=p["MPC_ACC_UP_MAX"] * 0.5,
+            down_accel_m_s2=p["MPC_ACC_DOWN_MAX"] * 0.5,
+            jerk_m_s3=p["MPC_JERK_AUTO"],
+        )
+
+    def _takeoff_limits(self) -> MotionLimits:
+        lim = self._limits()
+        return MotionLimits(lim.horizontal_speed_m_s, self.params["MPC_TKO_SPEED"], lim.down_speed_m_s,
+                            lim.horizontal_accel_m_s2, 1.0, lim.down_accel_m_s2, 1.0)
+
+    # --- mode entry -------------------------------------------------------------------------
+    def activate(self, mode: FlightMode, status: VehicleStatus, position: np.ndarray, velocity: np.ndarray, yaw_rad: float) -> None:
+        """Called by commander when an AUTO mode starts flying."""
+        self._mode = mode
+        self._yaw_sp = yaw_rad
+        self._phase_started_s = status.time_s
+        self.trajectory.reset(position, velocity)
+        if mode == FlightMode.TAKEOFF:
+            self._start_takeoff(status, position, self._takeoff_altitude_m(self._requested_takeoff_alt_m))
+        elif mode == FlightMode.LOITER:
+            if status.in_air:
+                self.trajectory.brake(self._limits())
+                self.phase = Phase.HOLD
+            else:
+                self.phase = Phase.IDLE
+        elif mode == FlightMode.LAND:
+            self._start_descent(status, position)
+        elif mode == FlightMode.RTL:
+            self._start_rtl(status, position)
+        elif mode == FlightMode.MISSION:
+            self._start_mission(status, position)
+        else:
+            self.phase = Phase.IDLE
+
+    def _takeoff_altitude_m(self, requested_m: float = math.nan) -> float:
+        return requested_m if math.isfinite(requested_m) and requested_m > 0 else self.params["MIS_TAKEOFF_ALT"]
+
+    _requested_takeoff_alt_m: float = math.nan  # NAV_TAKEOFF's param7 as height above home; NaN = MIS_TAKEOFF_ALT
+
+    def _start_takeoff(self, status: VehicleStatus, position: np.ndarray, altitude_above_home_m: float) -> None:
+        home_z = status.home.local_ned_m[2] if status.home else 0.0
+        self._takeoff_target = np.array([position[0], position[1], home_z - altitude_above_home_m])
+        self.phase = Phase.SPOOLUP if not status.in_air else Phase.CLIMB
+        if status.in_air:
+            self.trajectory.go_to(self._takeoff_target, self._takeoff_limits())
+        status.takeoff_started_s = status.time_s
+
+    def _start_descent(self, status: VehicleStatus, position: np.ndarray) -> None:
+        self._descend_xy = np.array(position[:2], dtype=float)
+        self.phase = Phase.DESCEND if status.in_air else Phase.IDLE
+        if status.in_air:
+            status.landed_state = LANDED_LANDING
+
+    def return_altitude_m(self, status: VehicleStatus, position: np.ndarray) -> float:
+        """RTL return height above home: PX4's cone rule (rtl.cpp, calculate_return_alt_from_cone_half_angle)."""
+        p = self.params
+        home = status.home.local_ned_m if status.home else np.zeros(3)
+        dist = float(math.hypot(position[0] - home[0], position[1] - home[1]))
+        return_alt = p["RTL_RETURN_ALT"]
+        acc_rad = p["NAV_ACC_RAD"]
+        cone_deg = p["RTL_CONE_ANG"]
+        if dist <= acc_rad:
+            return_alt = 2.0 * dist
+        else:
+            if cone_deg > 0 and dist <= p["RTL_MIN_DIST"] * 4.0:
+                return_alt = min(return_alt, dist / math.tan(math.radians(cone_deg)))
+            return_alt = max(return_alt, 2.0 * acc_rad)
+        current_alt = home[2] - position[2]
+        return max(return_alt, current_alt)
+
+    def _start_rtl(self, status: VehicleStatus, position: np.ndarray) -> None:
+        if not status.in_air:
+            self.phase = Phase.IDLE
+            return
+        home = status.home.local_ned_m if status.home else np.zeros(3)
+        alt = self.return_altitude_m(status, position)
+        amsl = (status.home.altitude_amsl_m if status.home else self.frame.altitude_amsl_m) + alt
+        status.announce(SEVERITY_INFO, f"RTL: start return at {amsl:.0f} m ({alt:.0f} m above destination)")
+        self._rtl_alt_z = home[2] - alt
+        self.trajectory.go_to(np.array([position[0], position[1], self._rtl_alt_z]), self._limits())
+        self.phase = Phase.RTL_CLIMB
+
+    def _start_mission(self, status: VehicleStatus, position: np.ndarray) -> None:
+        self.progress.started = True
+        self.progress.finished = False
+        status.announce(SEVERITY_INFO, "Executing Mission")
+        self._begin_item(status, position)
+
+    # --- mission ----------------------------------------------------------------------------
+    def set_mission(self, items: list[MissionItem]) -> None:
+        self.mission = list(items)
+        self.progress = MissionProgress(current_seq=next((i.seq for i in items if i.current), 0) if items else 0)
+        self._mission_cruise_m_s = None
+
+    def set_current(self, seq: int) -> bool:
+        if 0 <= seq < len(self.mission):
+            self.progress.current_seq = seq
+            self.progress.finished = False
+            return True
+        return False
+
+    def _item_target(self, status: VehicleStatus, item: MissionItem, position: np.ndarray) -> np.ndarray:
+        home = status.home
+        if item.frame in (MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 3):
+            alt_amsl = (home.altitude_amsl_m if home else self.frame.altitude_amsl_m) + item.z
+        elif item.frame in (MAV_FRAME_GLOBAL_INT, 0):
+            alt_amsl = item.z
+        else:
+            alt_amsl = self.frame.to_global(position)[2]
+        if item.x == 0 and item.y == 0:
+            lat, lon, _ = self.frame.to_global(position)
+        else:
+            lat, lon = item.x / 1e7, item.y / 1e7
+        return self.frame.to_ned(lat, lon, alt_amsl)
+
+    def _begin_item(self, status: VehicleStatus, position: np.ndarray) -> None:
+        seq = self.progress.current_seq
+        if seq >= len(self.mission):
+            self._finish_mission(status)
+            return
+        item = self.mission[seq]
+        self.phase = Phase.MISSION_ITEM
+        self._hold_until_s = math.nan
+        if item.command == MAV_CMD_DO_CHANGE_SPEED:
+            if item.param2 > 0:
+                self._mission_cruise_m_s = float(item.param2)
+            self._item_reached(status, position)
+            return
+        if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._item_reached(status, position)
+            return
+        target = self._item_target(status, item, position)
+        if item.command == MAV_CMD_NAV_TAKEOFF or (not status.in_air and item.command == MAV_CMD_NAV_WAYPOINT):
+            home_z = status.home.local_ned_m[2] if status.home else 0.0
+            height = home_z - target[2]
+            status.announce(SEVERITY_INFO, f"Climb to {height:.1f} meters above home")
+            self._takeoff_target = np.array([position[0], position[1], target[2]])
+            self._mission_takeoff = item.command == MAV_CMD_NAV_TAKEOFF
+            if not status.in_air:
+                self.phase = Phase.SPOOLUP
+                status.takeoff_started_s = status.time_s
+            else:
+                self.trajectory.go_to(self._takeoff_target, self._limits())
+            return
+        if item.command == MAV_CMD_NAV_LAND:
+            self._land_target = target
+        self.trajectory.go_to(target, self._limits())
+        if math.isfinite(item.param4) and item.command == MAV_CMD_NAV_WAYPOINT:
+            self._yaw_sp = math.radians(item.param4)
+        else:
+            delta = target[:2] - position[:2]
+            if float(np.hypot(*delta)) > 1.0:
+                self._yaw_sp = math.atan2(delta[1], delta[0])
+
+    def _item_reached(self, status: VehicleStatus, position: np.ndarray) -> None:
+        seq = self.progress.current_seq
+        item = self.mission[seq]
+        self.progress.last_reached_seq = seq
+        self.events.append(f"reached:{seq}")
+        if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._finish_mission(status)
+            self.events.append("rtl_requested")
+            return
+        if seq + 1 >= len(self.mission):
+            self._finish_mission(status)
+            return
+        self.progress.current_seq = seq + 1
+        self._begin_item(status, position)
+
+    def _finish_mission(self, status: VehicleStatus) -> None:
+        self.progress.finished = True
+        self.phase = Phase.HOLD if status.in_air else Phase.IDLE
+        self.trajectory.brake(self._limits())
+        status.announce(SEVERITY_INFO, "Mission finished, loitering")
+        self.events.append("mission_finished")
+
+    def _mission_item_update(self, status: VehicleStatus, position: np.ndarray, velocity: np.ndarray) -> None:
+        item = self.mission[self.progress.current_seq]
+        if item.command == MAV_CMD_NAV_LOITER_UNLIM:
+            return
+        target = self.trajectory.target_position
+        dist_h = float(math.hypot(*(target[:2] - position[:2])))
+        dist_v = abs(target[2] - position[2])
+        acc_rad = item.param2 if item.command == MAV_CMD_NAV_WAYPOINT and item.param2 > 0 else self.params["NAV_ACC_RAD"]
+        if item.command == MAV_CMD_NAV_LAND:
+            if dist_h < acc_rad and self.trajectory.finished:
+                self._start_descent(status, position)
+                self._landing_for_mission = True
+            return
+        if dist_h <= acc_rad and dist_v <= self.params["NAV_MC_ALT_RAD"]:
+            if item.command == MAV_CMD_NAV_WAYPOINT and item.param1 > 0:
+                if not math.isfinite(self._hold_until_s):
+                    self._hold_until_s = status.time_s + item.param1
+                    self.trajectory.go_to(target, self._limits())
+                if status.time_s < self._hold_until_s:
+                    return
+            self._item_reached(status, position)
+
+    # --- per-cycle update ---------------------------------------------------------------------
+    def update(self, status: VehicleStatus, position: np.ndarray, velocity: np.ndarray, yaw_rad: float) -> TrajectorySetpoint:
+        """One navigator cycle; returns the setpoint for the position controller."""
+        if self.phase == Phase.IDLE:
+            return TrajectorySetpoint(position_ned_m=position.copy(), yaw_rad=yaw_rad)
+
+        if self.phase == Phase.SPOOLUP:
+            return self._spoolup(status, position, yaw_rad)
+
+        if self.phase == Phase.CLIMB:
+            sp = self._climb(status, position)
+            if sp is not None:
+                return sp
+
+        if self.phase == Phase.MISSION_ITEM:
+            self._mission_item_update(status, position, velocity)
+
+        if self.phase == Phase.RTL_CLIMB:
+            if abs(position[2] - self._rtl_alt_z) < 0.5 or self.trajectory.finished:
+                home = status.home.local_ned_m if status.home else np.zeros(3)
+                self.trajectory.go_to(np.array([home[0], home[1], self._rtl_alt_z]), self._limits())
+                delta = home[:2] - position[:2]
+                if float(np.hypot(*delta)) > 1.0:
+                    self._yaw_sp = math.atan2(delta[1], delta[0])
+                self.phase = Phase.RTL_RETURN
+        elif self.phase == Phase.RTL_RETURN:
+            home = status.home.local_ned_m if status.home else np.zeros(3)
+            if self.trajectory.finished or float(math.hypot(*(home[:2] - position[:2]))) < 0.3 and abs(velocity[0]) + abs(velocity[1]) < 0.3:
+                status.announce(SEVERITY_INFO, "RTL: land at destination")
+                self._descend_xy = home[:2].copy()
+                self.phase = Phase.DESCEND
+                status.landed_state = LANDED_LANDING
+                if status.home is not None:
+                    self._yaw_sp = status.home.yaw_rad if math.isfinite(status.home.yaw_rad) else self._yaw_sp
+
+        if self.phase == Phase.DESCEND:
+            return self._descend(status, position)
+
+        pos_sp, vel_sp, acc_sp = self.trajectory.step()
+        return TrajectorySetpoint(position_ned_m=pos_sp.copy(), velocity_ned_m_s=vel_sp.copy(), acceleration_ned_m_s2=acc_sp.copy(), yaw_rad=self._yaw_sp)
+
+    def _spoolup(self, status: VehicleStatus, position: np.ndarray, yaw_rad: float) -> TrajectorySetpoint:
+        """Motors spin up, then the takeoff ramp (MPC_TKO_RAMP_T) raises the climb command.
+
+        PX4 lifts off only near the end of the ramp (4.1 s after NAV_TAKEOFF on SIH).
+        """
+        spool = self.params["COM_SPOOLUP_TIME"]
+        ramp = self.params["MPC_TKO_RAMP_T"]
+        t_arm = status.arm_time_s if math.isfinite(status.arm_time_s) else status.time_s
+        t0 = max(status.takeoff_started_s, t_arm + spool)
+        elapsed = status.time_s - t0
+        if elapsed >= 0.0 and status.landed_state == LANDED_ON_GROUND and status.time_s - status.takeoff_started_s >= 1.7:
+            status.landed_state = LANDED_TAKEOFF
+            status.announce(SEVERITY_INFO, "Takeoff detected")
+        if elapsed < ramp * 0.8:
+            # Ramp: the vertical velocity setpoint comes up from "push into the ground".
+            frac = max(0.0, elapsed) / ramp
+            vz = 0.5 * (1.0 - frac / 0.8)
+            return TrajectorySetpoint(position_ned_m=np.array([position[0], position[1], math.nan]),
+                                      velocity_ned_m_s=np.array([math.nan, math.nan, vz]), yaw_rad=yaw_rad)
+        self.trajectory.reset(np.array([position[0], position[1], position[2]]))
+        self.trajectory.go_to(self._takeoff_target, self._takeoff_limits())
+        self.phase = Phase.CLIMB
+        if status.landed_state == LANDED_ON_GROUND:
+            status.landed_state = LANDED_TAKEOFF
+            status.announce(SEVERITY_INFO, "Takeoff detected")
+        return TrajectorySetpoint(position_ned_m=position.copy(), yaw_rad=yaw_rad)
+
+    def _climb(self, status: VehicleStatus, position: np.ndarray) -> TrajectorySetpoint | None:
+        target = self._takeoff_target
+        if target is None:
+            return None
+        if self._mode == FlightMode.TAKEOFF:
+            # PX4 hands over to Hold ~0.3 m below the takeoff altitude, still climbing.
+            if position[2] <= target[2] + 0.3:
+                status.landed_state = LANDED_IN_AIR
+                self.events.append("takeoff_done")
+                self.phase = Phase.GOTO  # keep flying the climb trajectory to the target
+            return None
+        # Mission takeoff: reached inside NAV_MC_ALT_RAD.
+        if abs(position[2] - target[2]) <= self.params["NAV_MC_ALT_RAD"]:
+            status.landed_state = LANDED_IN_AIR
+            if getattr(self, "_mission_takeoff", False):
+                self.phase = Phase.MISSION_ITEM
+                self._item_reached(status, position)
+            else:
+                self.phase = Phase.MISSION_ITEM
+                self._begin_item(status, position)
+        return None
+
+    def _descend(self, status: VehicleStatus, position: np.ndarray) -> TrajectorySetpoint:
+        p = self.params
+        home_z = status.home.local_ned_m[2] if status.home else 0.0
+        height = max(0.0, -position[2])  # above the ground under the vehicle (flat world)
+        alt1, alt2 = p["MPC_LAND_ALT1"], p["MPC_LAND_ALT2"]
+        land_v, auto_dn = p["MPC_LAND_SPEED"], p["MPC_Z_V_AUTO_DN"]
+        if height > alt1:
+            vz = auto_dn
+        elif height > alt2:
+            vz = land_v + (auto_dn - land_v) * (height - alt2) / max(alt1 - alt2, 1e-3)
+        else:
+            vz = land_v
+        if height < p["MPC_LAND_ALT3"] and p["MPC_LAND_CRWL"] > 0:
+            vz = min(vz, p["MPC_LAND_CRWL"])
+        xy = self._descend_xy if self._descend_xy is not None else position[:2]
+        if status.landed_state == LANDED_ON_GROUND:
+            vz = 0.3
+        del home_z
+        return TrajectorySetpoint(position_ned_m=np.array([xy[0], xy[1], math.nan]),
+                                  velocity_ned_m_s=np.array([0.0, 0.0, vz]), yaw_rad=self._yaw_sp)
+
+    def go_to(self, status: VehicleStatus, target_ned_m: np.ndarray, yaw_rad: float, speed_m_s: float | None) -> None:
+        """DO_REPOSITION: fly to a point and hold there (PX4 switches to AUTO.LOITER for it)."""
+        self.trajectory.go_to(target_ned_m, self._limits(speed_m_s if speed_m_s and speed_m_s > 0 else None))
+        if math.isfinite(yaw_rad):
+            self._yaw_sp = yaw_rad
+        self.phase = Phase.GOTO
+
+    @property
+    def is_landing(self) -> bool:
+        return self.phase == Phase.DESCEND
+
+    def on_landed(self) -> None:
+        self.phase = Phase.IDLE
+
+
+def mission_item_supported(item: MissionItem) -> bool:
+    """PX4's mission feasibility at upload: RTL must be MAV_FRAME_MISSION, commands we know, finite fields."""
+    from flightstack.mission_items import MAV_FRAME_MISSION
+
+    if item.command not in SUPPORTED_MISSION_COMMANDS:
+        return False
+    if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH and item.frame != MAV_FRAME_MISSION:
+        return False
+    if item.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_UNLIM):
+        if item.frame not in (0, 3, MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            return False
+        if not (-900000000 <= item.x <= 900000000 and -1800000000 <= item.y <= 1800000000):
+            return False
+        if not math.isfinite(item.z):
+            return False
+    return True

@@ -1,0 +1,106 @@
+"""The mock autopilot's shared state, PX4's ``vehicle_status`` in small.
+
+Why one plain object: commander decides, navigator flies and telemetry
+reports the same facts (armed, mode, landed state, home); passing one
+dataclass around keeps them from disagreeing, as uORB topics do in PX4.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sitl.px4_modes import FlightMode
+
+# MAV_LANDED_STATE
+LANDED_UNDEFINED = 0
+LANDED_ON_GROUND = 1
+LANDED_IN_AIR = 2
+LANDED_TAKEOFF = 3
+LANDED_LANDING = 4
+
+# MAV_STATE
+MAV_STATE_UNINIT = 0
+MAV_STATE_BOOT = 1
+MAV_STATE_STANDBY = 3
+MAV_STATE_ACTIVE = 4
+MAV_STATE_CRITICAL = 5
+
+# MAV_SEVERITY
+SEVERITY_EMERGENCY = 0
+SEVERITY_CRITICAL = 2
+SEVERITY_WARNING = 4
+SEVERITY_NOTICE = 5
+SEVERITY_INFO = 6
+
+
+@dataclass
+class HomePosition:
+    latitude_deg: float
+    longitude_deg: float
+    altitude_amsl_m: float
+    local_ned_m: np.ndarray
+    yaw_rad: float = 0.0
+
+
+@dataclass
+class Announcement:
+    severity: int
+    text: str
+
+
+@dataclass
+class VehicleStatus:
+    """What commander and navigator agree on; read by telemetry."""
+
+    time_s: float = 0.0
+    armed: bool = False
+    arm_time_s: float = math.nan
+    user_mode: FlightMode = FlightMode.LOITER  # the mode the user asked for (PX4's "intended" mode)
+    nav_mode: FlightMode = FlightMode.LOITER  # the mode actually flying (differs during a failsafe)
+    failsafe: bool = False
+    landed_state: int = LANDED_ON_GROUND
+    takeoff_started_s: float = math.nan
+    home: HomePosition | None = None
+    gps_ok: bool = False
+    estimator_ok: bool = False
+    ready_announced: bool = False
+    offboard_signal: bool = False
+    announcements: deque[Announcement] = field(default_factory=deque)
+    mode_changed: bool = True  # set when nav/user mode changes, telemetry sends CURRENT_MODE at once
+    auto_disarm_reason: str = ""
+
+    def announce(self, severity: int, text: str, tab: bool = True) -> None:
+        """Queue a STATUSTEXT; PX4 ends texts that are also events with a tab."""
+        self.announcements.append(Announcement(severity, text + ("\t" if tab else "")))
+
+    def set_nav_mode(self, mode: FlightMode) -> None:
+        if mode != self.nav_mode:
+            self.nav_mode = mode
+            self.mode_changed = True
+
+    def set_user_mode(self, mode: FlightMode) -> None:
+        if mode != self.user_mode or mode != self.nav_mode:
+            self.mode_changed = True
+        self.user_mode = mode
+        self.nav_mode = mode
+
+    @property
+    def in_air(self) -> bool:
+        return self.landed_state in (LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING)
+
+    @property
+    def system_status(self) -> int:
+        """HEARTBEAT system_status as PX4 sets it (UNINIT when the mode's requirements fail)."""
+        if self.failsafe and self.armed:
+            return MAV_STATE_CRITICAL
+        if not (self.gps_ok and self.estimator_ok and self.home is not None):
+            return MAV_STATE_UNINIT
+        if self.armed:
+            return MAV_STATE_ACTIVE
+        if self.nav_mode == FlightMode.OFFBOARD and not self.offboard_signal:
+            return MAV_STATE_UNINIT
+        return MAV_STATE_STANDBY
