@@ -1,0 +1,53 @@
+"""MiDaS (the paper's depth network) exported to ONNX, run by onnxruntime.
+
+MiDaS predicts relative *inverse* depth (larger = nearer); the paper maps it
+to metres with a second-order polynomial, which ``DepthCalibration`` is.
+Get an ONNX export from the isl-org/MiDaS releases (e.g.
+``midas_v21_small_256.onnx``) and pass ``--depth midas:PATH``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from perception.depth.calibration import DepthCalibration
+from perception.detectors.base import require_file
+
+HOW_TO_GET = "download an ONNX export from https://github.com/isl-org/MiDaS/releases yourself and pass --depth midas:PATH"
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+
+
+class MidasOnnxDepth:
+    """Relative inverse depth at the frame's size; metres with a calibration."""
+
+    name = "midas"
+
+    def __init__(self, model_path: Path | str, calibration: DepthCalibration | None = None) -> None:
+        path = require_file(model_path, HOW_TO_GET)
+        try:
+            import onnxruntime as ort
+        except ImportError as exc:
+            raise ImportError("MiDaS ONNX needs the 'onnx' extra: pip install onnxruntime") from exc
+        self.session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        inp = self.session.get_inputs()[0]
+        self._input_name = inp.name
+        h, w = inp.shape[2], inp.shape[3]
+        self.input_size = (int(w) if isinstance(w, int) else 256, int(h) if isinstance(h, int) else 256)
+        self.calibration = calibration
+
+    def relative(self, frame_bgr: np.ndarray) -> np.ndarray:
+        rgb = cv2.cvtColor(cv2.resize(frame_bgr, self.input_size, interpolation=cv2.INTER_CUBIC), cv2.COLOR_BGR2RGB)
+        x = ((rgb.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD).transpose(2, 0, 1)[None]
+        out = np.asarray(self.session.run(None, {self._input_name: np.ascontiguousarray(x)})[0], dtype=np.float32)
+        out = out.reshape(out.shape[-2], out.shape[-1])
+        h, w = frame_bgr.shape[:2]
+        return cv2.resize(out, (w, h), interpolation=cv2.INTER_LINEAR)
+
+    def depth(self, frame_bgr: np.ndarray) -> np.ndarray:
+        if self.calibration is None:
+            raise ValueError("MiDaS gives relative inverse depth; metres need a calibration (buddydrone calibrate-depth)")
+        return self.calibration.to_metres(self.relative(frame_bgr))

@@ -1,0 +1,454 @@
+"""The paper's local planner: Algorithms 1-3 over one ``Observation``.
+
+Read it beside the paper (section "Obstacle Avoidance"):
+
+* Algorithm 1, ``obstacle_avoidance``: exclude the VIP's pixels
+  (``exclude_vip_pixels``), compute H(i) per partition
+  (``partition_mean_depth``), sort, reject partitions whose free width is
+  below what the VIP needs, head to the first safe one, else re-route.
+* Algorithm 2, ``free_space_widths``: x-extents of the objects within d'
+  ahead, overlapping boxes merged, free widths within and across partitions.
+* Algorithm 3, ``road_edge_check``: the two boxes at the lower left and right
+  of the VIP's box, sized to about 0.5 m on the ground (the paper's 90x90 px
+  at its altitude), the mean of the road mask (0/255) against a threshold.
+
+One departure, stated: the paper's H(i) is a mean of MiDaS values, which are
+inverse depth (larger = nearer), sorted in increasing order.  We work in
+metric depth, so H(i) is a mean distance and we sort it in *decreasing*
+order; the partition ranked first is the same one.
+
+Pixel widths become metres with the depth and the shared camera model
+(``width_m = width_px * z / fx``), so "the VIP needs 0.8 m" is a number in
+metres.  Everything here is a pure function of its inputs except
+``LocalPlanner``, which adds the hysteresis and approach rates across frames.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.camera import CameraModel
+from perception.smoothing import DecisionSmoother
+from perception.tracking import ApproachRateEstimator
+from perception.types import Detection, Heading, Level, LocalDecision, Observation, ObstacleAssessment, RoadEdge
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Tunables of the local planner (units in the names).
+
+    The safety distance d' follows the paper's Eq. 2,
+    ``d' = walking_speed * (t_detect + t_react)``, plus ``d_buffer = 0.05 d'``.
+    Obstacles nearer than d' to the VIP are *danger*, nearer than
+    ``warning_factor * d'`` *warning*; those at most d' ahead of the VIP
+    (and not more than ``behind_tolerance_m`` behind) enter Algorithm 2.
+    """
+
+    n_partitions: int = 3
+    vip_required_width_m: float = 0.8
+    walking_speed_m_s: float = 1.2
+    t_detect_s: float = 0.3
+    t_react_s: float = 2.0
+    buffer_fraction: float = 0.05
+    warning_factor: float = 4.0
+    behind_tolerance_m: float = 0.5
+    obstacle_min_height_m: float = 0.15
+    depth_clip_m: float = 15.0
+    road_edge_box_m: float = 0.5
+    road_edge_threshold: float = 127.5
+    hysteresis_frames: int = 3
+    approach_rate_smoothing: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.n_partitions < 1 or self.n_partitions % 2 == 0:
+            raise ValueError(f"n_partitions must be a positive odd number, got {self.n_partitions}")
+        for name in ("vip_required_width_m", "walking_speed_m_s", "depth_clip_m", "road_edge_box_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value}")
+        if self.hysteresis_frames < 1:
+            raise ValueError("hysteresis_frames must be >= 1")
+
+    @property
+    def safety_distance_m(self) -> float:
+        """d' + d_buffer (paper Eq. 2)."""
+        d_prime = self.walking_speed_m_s * (self.t_detect_s + self.t_react_s)
+        return d_prime * (1.0 + self.buffer_fraction)
+
+    @property
+    def warning_distance_m(self) -> float:
+        return self.warning_factor * self.safety_distance_m
+
+
+# --- geometry helpers ---------------------------------------------------------------
+def pixel_rays_world(camera: CameraModel, u: np.ndarray, v: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """World NED directions (N, 3), unit camera z, of rays through pixels (u, v)."""
+    u = np.asarray(u, dtype=float).ravel()
+    v = np.asarray(v, dtype=float).ravel()
+    cam_dirs = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, np.ones_like(u)], axis=1)
+    return cam_dirs @ camera.rotation_world_to_camera(yaw_rad)
+
+
+def ground_point(camera: CameraModel, u: float, v: float, position_ned_m: np.ndarray, yaw_rad: float) -> tuple[np.ndarray, float] | None:
+    """Where the ray through pixel (u, v) meets the ground (down = 0), and its depth; None above the horizon."""
+    ray = pixel_rays_world(camera, np.array([u]), np.array([v]), yaw_rad)[0]
+    origin = camera.camera_position_ned(position_ned_m, yaw_rad)
+    if ray[2] <= 1e-6 or origin[2] >= 0:
+        return None
+    depth = -origin[2] / ray[2]
+    return origin + depth * ray, float(depth)
+
+
+def partition_bounds(width_px: int, n_partitions: int) -> list[tuple[float, float]]:
+    """The n equally spaced vertical partitions P_j as (start_x, end_x)."""
+    edges = np.linspace(0.0, float(width_px), n_partitions + 1)
+    return [(float(a), float(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def heading_name(partition: int, n_partitions: int) -> str:
+    offset = partition - n_partitions // 2
+    if offset == 0:
+        return "straight"
+    side = "left" if offset < 0 else "right"
+    return side if abs(offset) == 1 else f"far {side}"
+
+
+# --- Algorithm 1, lines 2-7 ---------------------------------------------------------
+def exclude_vip_pixels(depth_m: np.ndarray, vip: Detection | None) -> np.ndarray:
+    """Depth with the VIP's pixels set to NaN (the VIP is not an obstacle).
+
+    Uses the VIP's mask when there is one, else the VIP's box.
+    """
+    out = np.array(depth_m, dtype=np.float32, copy=True)
+    if vip is None:
+        return out
+    if vip.mask is not None and vip.mask.shape == out.shape:
+        out[vip.mask] = np.nan
+    else:
+        x1, y1, x2, y2 = (int(round(c)) for c in vip.box)
+        out[max(0, y1):max(0, y2), max(0, x1):max(0, x2)] = np.nan
+    return out
+
+
+def partition_mean_depth(depth_m: np.ndarray, bounds: list[tuple[float, float]], rows_until: int | None = None,
+                         clip_m: float = 15.0) -> list[float]:
+    """H(i): mean depth of each partition's pixels (paper Eq. 3), NaNs ignored.
+
+    Depths beyond ``clip_m`` count as ``clip_m`` (open space); only rows above
+    ``rows_until`` (the VIP's feet: the scene ahead of the VIP) are used.
+    A partition with no valid pixel gets NaN.
+    """
+    region = depth_m if rows_until is None else depth_m[: max(1, int(rows_until))]
+    region = np.minimum(region, np.float32(clip_m))
+    out = []
+    for x0, x1 in bounds:
+        part = region[:, int(round(x0)) : int(round(x1))]
+        valid = np.isfinite(part)
+        out.append(float(part[valid].mean()) if valid.any() else float("nan"))
+    return out
+
+
+# --- obstacle distances --------------------------------------------------------------
+@dataclass
+class VipReference:
+    """Where the VIP stands: ground point (NED), its depth in the image, and pixel."""
+
+    ground_ned_m: np.ndarray
+    depth_m: float
+    pixel: tuple[float, float]
+    visible: bool
+
+
+def vip_reference(obs: Observation) -> VipReference:
+    """The VIP's feet on the ground (from the bottom-centre of the VIP box).
+
+    Without a VIP detection, the point at the bottom centre of the image
+    stands in (the drone follows the VIP there), flagged not visible.
+    """
+    cam = obs.camera
+    if obs.vip is not None:
+        u, v = 0.5 * (obs.vip.box[0] + obs.vip.box[2]), min(obs.vip.box[3], cam.height_px - 1.0)
+        visible = True
+    else:
+        u, v = cam.cx, cam.height_px - 1.0
+        visible = False
+    hit = ground_point(cam, u, v, obs.drone_position_ned_m, obs.drone_yaw_rad)
+    if hit is None:  # camera at or above the horizon at that pixel: fall back to below the drone
+        origin = cam.camera_position_ned(obs.drone_position_ned_m, obs.drone_yaw_rad)
+        return VipReference(np.array([origin[0], origin[1], 0.0]), float("nan"), (u, v), visible)
+    point, depth = hit
+    return VipReference(point, depth, (u, v), visible)
+
+
+def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_height_m: float,
+                      stride_px: int = 3) -> tuple[float, float, float]:
+    """(distance to the VIP, distance ahead of the VIP, depth) of an obstacle's nearest part, metres.
+
+    Back-projects the obstacle's pixels (its mask, else its box) with the
+    metric depth, keeps points higher than ``min_height_m`` above the ground
+    (a box also holds ground pixels), and takes the one nearest the VIP in
+    the horizontal plane.  No depth map -> the box's bottom edge on the
+    ground plane (good for things standing on the ground).
+    """
+    cam = obs.camera
+    x1, y1, x2, y2 = (int(round(c)) for c in det.box)
+    x1, y1 = max(0, x1), max(0, y1)
+    x2, y2 = min(cam.width_px, max(x2, x1 + 1)), min(cam.height_px, max(y2, y1 + 1))
+    forward = np.array([math.cos(obs.drone_yaw_rad), math.sin(obs.drone_yaw_rad)])
+    if obs.depth_m is not None:
+        vv, uu = np.mgrid[y1:y2:stride_px, x1:x2:stride_px]
+        depth = obs.depth_m[vv, uu]
+        keep = np.isfinite(depth)
+        if det.mask is not None and det.mask.shape == obs.depth_m.shape:
+            keep &= det.mask[vv, uu]
+        if keep.any():
+            uu, vv, depth = uu[keep], vv[keep], depth[keep]
+            origin = cam.camera_position_ned(obs.drone_position_ned_m, obs.drone_yaw_rad)
+            points = origin + depth[:, None] * pixel_rays_world(cam, uu + 0.5, vv + 0.5, obs.drone_yaw_rad)
+            raised = -points[:, 2] > min_height_m
+            if raised.any():
+                points, depth = points[raised], depth[raised]
+                rel = points[:, :2] - vip.ground_ned_m[:2]
+                dist = np.hypot(rel[:, 0], rel[:, 1])
+                i = int(np.argmin(dist))
+                return float(dist[i]), float(rel[i] @ forward), float(depth[i])
+    hit = ground_point(cam, 0.5 * (x1 + x2), float(y2), obs.drone_position_ned_m, obs.drone_yaw_rad)
+    if hit is None:
+        return float("inf"), float("inf"), float("nan")
+    point, depth = hit
+    rel = point[:2] - vip.ground_ned_m[:2]
+    return float(np.hypot(*rel)), float(rel @ forward), depth
+
+
+def assess_obstacles(obs: Observation, vip: VipReference, config: PlannerConfig) -> list[tuple[ObstacleAssessment, float]]:
+    """Every obstacle with its distance, level (danger/warning/clear) and depth."""
+    out = []
+    for det in obs.obstacles:
+        distance, ahead, depth = obstacle_geometry(obs, det, vip, config.obstacle_min_height_m)
+        if ahead < -config.behind_tolerance_m:
+            level = Level.CLEAR  # behind the VIP
+        elif distance <= config.safety_distance_m:
+            level = Level.DANGER
+        elif distance <= config.warning_distance_m:
+            level = Level.WARNING
+        else:
+            level = Level.CLEAR
+        out.append((ObstacleAssessment(det, distance, ahead, level), depth))
+    return out
+
+
+# --- Algorithm 2 ---------------------------------------------------------------------
+@dataclass
+class FreeSpace:
+    """Algorithm 2's output: the free intervals C and, per partition, W_j.
+
+    ``gaps_px`` are (x_start, x_end, depth_m) of the free x-intervals between
+    merged obstacle boxes (depth: the one used to turn pixels into metres);
+    ``widths_px[j]``/``widths_m[j]`` are the widest free span inside P_j and
+    ``best_gap_px[j]`` where it is.
+    """
+
+    gaps_px: list[tuple[float, float, float]]
+    widths_px: list[float]
+    widths_m: list[float]
+    best_gap_px: list[tuple[float, float] | None]
+    occupied: list[bool] = field(default_factory=list)
+
+
+def merge_intervals(intervals: list[tuple[float, float, float]]) -> list[tuple[float, float, float]]:
+    """Sort (x1, x2, depth) by x1 and merge overlapping ones (keeping the nearest depth).
+
+    This is Algorithm 2's "retain C[i] as starting box, increment i until
+    overlapping ends".
+    """
+    merged: list[list[float]] = []
+    for x1, x2, depth in sorted(intervals):
+        if merged and x1 <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], x2)
+            merged[-1][2] = np.nanmin([merged[-1][2], depth])
+        else:
+            merged.append([x1, x2, depth])
+    return [(a, b, c) for a, b, c in merged]
+
+
+def free_space_widths(obstacle_intervals: list[tuple[float, float, float]], bounds: list[tuple[float, float]],
+                      fx: float, default_depth_m: float) -> FreeSpace:
+    """Algorithm 2: free-space widths W_j within and across partitions.
+
+    ``obstacle_intervals`` are (x1, x2, depth_m) of the objects within d'.
+    A gap between two merged boxes in the same partition counts whole there;
+    a gap that spans partitions counts, in each, from the box edge to the
+    partition's end/start; a partition the gap covers entirely gets its full
+    width.  All three are "the gap clipped to P_j".  A gap's pixels become
+    metres at the depth of the boxes that bound it (mean of the two, or the
+    one), or ``default_depth_m`` (the VIP's) when no box bounds it.
+    """
+    frame_start, frame_end = bounds[0][0], bounds[-1][1]
+    merged = merge_intervals([(max(frame_start, a), min(frame_end, b), d) for a, b, d in obstacle_intervals if b > frame_start and a < frame_end])
+    gaps: list[tuple[float, float, float]] = []
+    cursor, left_depth = frame_start, float("nan")
+    for x1, x2, depth in merged:
+        if x1 > cursor:
+            gaps.append((cursor, x1, _gap_depth(left_depth, depth, default_depth_m)))
+        cursor, left_depth = max(cursor, x2), depth
+    if cursor < frame_end:
+        gaps.append((cursor, frame_end, _gap_depth(left_depth, float("nan"), default_depth_m)))
+
+    widths_px, widths_m, best, occupied = [], [], [], []
+    for p0, p1 in bounds:
+        w_px, w_m, where = 0.0, 0.0, None
+        for g0, g1, depth in gaps:
+            lo, hi = max(g0, p0), min(g1, p1)
+            if hi - lo > 0:
+                metres = (hi - lo) * depth / fx
+                if metres > w_m:
+                    w_px, w_m, where = hi - lo, metres, (lo, hi)
+        widths_px.append(w_px)
+        widths_m.append(w_m)
+        best.append(where)
+        occupied.append(any(a < p1 and b > p0 for a, b, _ in merged))
+    return FreeSpace(gaps, widths_px, widths_m, best, occupied)
+
+
+def _gap_depth(left: float, right: float, default: float) -> float:
+    known = [d for d in (left, right) if math.isfinite(d)]
+    return float(np.mean(known)) if known else float(default)
+
+
+# --- Algorithm 3 ---------------------------------------------------------------------
+def road_edge_box_px(camera: CameraModel, vip_depth_m: float, box_m: float = 0.5) -> int:
+    """Side of the road-edge box in pixels: ``box_m`` on the ground at the VIP's depth.
+
+    The paper's 90 px is this at its altitude and resolution; here it scales
+    with the image (fx) and with the drone's height (the VIP's depth).
+    """
+    if not math.isfinite(vip_depth_m) or vip_depth_m <= 0:
+        return max(4, int(round(90 * camera.width_px / 640)))
+    return max(4, int(round(box_m * camera.fx / vip_depth_m)))
+
+
+def road_edge_check(road_mask: np.ndarray, vip_box: tuple[float, float, float, float], box_px: int,
+                    threshold: float = 127.5) -> list[RoadEdge]:
+    """Algorithm 3: mean of the road mask (255 road / 0 not) in boxes at the VIP's lower left and right.
+
+    M > threshold: the VIP is at a safe distance from the edge; else warn.
+    A box entirely outside the image is not judged.
+    """
+    h, w = road_mask.shape
+    x1, _, x2, y2 = vip_box
+    out = []
+    for side, (bx0, bx1) in (("left", (x1 - box_px, x1)), ("right", (x2, x2 + box_px))):
+        by0, by1 = y2 - box_px, y2
+        c0, c1 = int(max(0, round(bx0))), int(min(w, round(bx1)))
+        r0, r1 = int(max(0, round(by0))), int(min(h, round(by1)))
+        if c1 <= c0 or r1 <= r0:
+            continue
+        mean = float(road_mask[r0:r1, c0:c1].mean()) * 255.0
+        out.append(RoadEdge(side, (float(c0), float(r0), float(c1), float(r1)), mean, mean <= threshold))
+    return out
+
+
+# --- Algorithm 1 ---------------------------------------------------------------------
+def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()) -> LocalDecision:
+    """Algorithm 1 (with 2 and 3) on one observation; no memory across frames."""
+    cam = obs.camera
+    reasons: list[str] = []
+    vip = vip_reference(obs)
+    if not vip.visible:
+        reasons.append("VIP not detected: distances measured from the image's bottom centre")
+    bounds = partition_bounds(cam.width_px, config.n_partitions)
+
+    assessed = assess_obstacles(obs, vip, config)
+    # Algorithm 2 looks at "objects within d'": the strip from beside the VIP to d' ahead.
+    within = [(a, d) for a, d in assessed if -config.behind_tolerance_m <= a.ahead_m <= config.safety_distance_m]
+    intervals = [(a.detection.box[0], a.detection.box[2], d) for a, d in within]
+    default_depth = vip.depth_m if math.isfinite(vip.depth_m) else config.safety_distance_m
+    free = free_space_widths(intervals, bounds, cam.fx, default_depth)
+
+    if obs.depth_m is not None:
+        depth = exclude_vip_pixels(obs.depth_m, obs.vip)
+        rows_until = int(obs.vip.box[3]) if obs.vip is not None else None
+        h_mean = partition_mean_depth(depth, bounds, rows_until, config.depth_clip_m)
+    else:
+        reasons.append("no depth map: partitions ranked by free width only")
+        h_mean = [float("nan")] * config.n_partitions
+
+    # Sort H: farthest mean first (= the paper's increasing MiDaS inverse depth).
+    order = sorted(range(config.n_partitions), key=lambda j: (-(h_mean[j] if math.isfinite(h_mean[j]) else -1.0), -free.widths_m[j]))
+    heading: Heading | None = None
+    for j in order:
+        name = heading_name(j, config.n_partitions)
+        if free.occupied[j] and free.widths_m[j] < config.vip_required_width_m:
+            reasons.append(f"{name}: free width {free.widths_m[j]:.2f} m < {config.vip_required_width_m:.2f} m needed, rejected")
+            continue
+        target = free.best_gap_px[j] or bounds[j]
+        heading = Heading(j, config.n_partitions, _bearing_rad(cam, target, vip, config), name, free.widths_m[j])
+        mean_text = f"{h_mean[j]:.2f} m" if math.isfinite(h_mean[j]) else "n/a"
+        reasons.append(f"heading {name}: mean depth {mean_text}, free width {free.widths_m[j]:.2f} m")
+        break
+    reroute = heading is None
+    if reroute:
+        reasons.append("no partition has room for the VIP: re-route requested")
+
+    edges: list[RoadEdge] = []
+    if obs.vip is not None and obs.road_mask is not None:
+        edges = road_edge_check(obs.road_mask, obs.vip.box, road_edge_box_px(cam, vip.depth_m, config.road_edge_box_m),
+                                config.road_edge_threshold)
+        for e in edges:
+            if e.warning:
+                away = "right" if e.side == "left" else "left"
+                reasons.append(f"road edge on the {e.side} (mean {e.mean_value:.0f} <= {config.road_edge_threshold:.0f}): move {away}")
+    for a, _ in assessed:
+        if a.level is Level.DANGER:
+            reasons.append(f"danger: {a.detection.kind} {a.distance_m:.1f} m from the VIP")
+
+    return LocalDecision(
+        heading=heading,
+        obstacles=[a for a, _ in assessed],
+        road_edges=edges,
+        reroute=reroute,
+        reasons=reasons,
+        partition_mean_depth_m=h_mean,
+        partition_free_width_m=free.widths_m,
+        vip_visible=vip.visible,
+        time_s=obs.time_s,
+    )
+
+
+def _bearing_rad(cam: CameraModel, target_px: tuple[float, float], vip: VipReference, config: PlannerConfig) -> float:
+    """Angle from straight ahead to the middle of the chosen free span, d' ahead of the VIP."""
+    z = vip.depth_m if math.isfinite(vip.depth_m) else config.safety_distance_m
+    lateral_target = (0.5 * (target_px[0] + target_px[1]) - cam.cx) * z / cam.fx
+    lateral_vip = (vip.pixel[0] - cam.cx) * z / cam.fx
+    return math.atan2(lateral_target - lateral_vip, config.safety_distance_m)
+
+
+class LocalPlanner:
+    """Algorithm 1 per frame, with hysteresis and per-track approach rates.
+
+    ``step`` is the closed-loop call: the heading cue changes only when a
+    new partition wins ``hysteresis_frames`` frames in a row, and a re-route
+    needs as many consecutive frames with no safe partition, so one noisy
+    frame neither flips the cue nor throws away the route.  Danger levels
+    are never delayed.
+    """
+
+    def __init__(self, config: PlannerConfig = PlannerConfig()) -> None:
+        self.config = config
+        self._smoother = DecisionSmoother(config.hysteresis_frames)
+        self._rates = ApproachRateEstimator(config.approach_rate_smoothing)
+
+    def step(self, obs: Observation) -> LocalDecision:
+        raw = obstacle_avoidance(obs, self.config)
+        for a in raw.obstacles:
+            if a.detection.track_id is not None and math.isfinite(a.distance_m):
+                a.approach_rate_m_s = self._rates.update(a.detection.track_id, a.distance_m, obs.time_s)
+        self._rates.prune(obs.time_s)
+        return self._smoother.smooth(raw)
+
+    def reset(self) -> None:
+        self._smoother = DecisionSmoother(self.config.hysteresis_frames)
+        self._rates = ApproachRateEstimator(self.config.approach_rate_smoothing)

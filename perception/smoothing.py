@@ -1,0 +1,57 @@
+"""Temporal hysteresis for the local decision, so the spoken cue does not flicker.
+
+Why: per-frame decisions jitter when an obstacle sits on a partition border
+or a detection blinks for one frame.  A VIP who hears "left, straight, left"
+in one second stops trusting the cue.  The smoother holds the current
+heading until a different one has won ``frames`` frames in a row, and only
+passes a re-route request on after as many consecutive frames without a safe
+partition.  Danger and road-edge warnings pass through undelayed: safety
+information must never wait.
+"""
+
+from __future__ import annotations
+
+import copy
+
+from perception.types import LocalDecision
+
+
+class DecisionSmoother:
+    """Hysteresis over frames on the heading partition and the re-route flag."""
+
+    def __init__(self, frames: int = 3) -> None:
+        if frames < 1:
+            raise ValueError("frames must be >= 1")
+        self.frames = frames
+        self._current: LocalDecision | None = None
+        self._candidate_key: object = None
+        self._candidate_count = 0
+
+    @staticmethod
+    def _key(decision: LocalDecision) -> object:
+        return "reroute" if decision.reroute or decision.heading is None else decision.heading.partition
+
+    def smooth(self, raw: LocalDecision) -> LocalDecision:
+        """The decision to announce for this frame (a copy of ``raw`` or of the held one)."""
+        key = self._key(raw)
+        if self._current is None:
+            self._current = raw
+            self._candidate_key, self._candidate_count = key, self.frames
+            return raw
+        if key == self._key(self._current):
+            self._current = raw
+            self._candidate_key, self._candidate_count = key, 0
+            return raw
+        if key == self._candidate_key:
+            self._candidate_count += 1
+        else:
+            self._candidate_key, self._candidate_count = key, 1
+        if self._candidate_count >= self.frames:
+            self._current = raw
+            self._candidate_count = 0
+            return raw
+        held = copy.copy(raw)
+        held.heading = self._current.heading
+        held.reroute = self._current.reroute
+        held.reasons = list(raw.reasons) + [f"holding previous cue ({self._candidate_count}/{self.frames} frames for the change)"]
+        return held

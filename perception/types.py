@@ -1,0 +1,187 @@
+"""The data that flows through perception: detections in, a local decision out.
+
+Why plain dataclasses: every backend (synthetic camera, Yolo-Fastest, ONNX,
+ultralytics) produces the same ``Detection``; the planner consumes one
+``Observation`` per frame and returns one ``LocalDecision`` that the mission
+manager turns into a spoken cue.  Nothing here knows about a model.
+
+Pixel boxes are ``(x1, y1, x2, y2)`` floats, x right and y down, in the
+frame's own pixel grid (x2, y2 exclusive edges).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.camera import CameraModel
+
+BoxXYXY = tuple[float, float, float, float]
+
+
+class Level(str, enum.Enum):
+    """How urgently an obstacle matters to the VIP (the paper's red/yellow boxes)."""
+
+    DANGER = "danger"
+    WARNING = "warning"
+    CLEAR = "clear"
+
+
+@dataclass
+class Detection:
+    """One detected thing.
+
+    ``kind`` is the obstacle kind (``person``, ``car``, ``bicycle``,
+    ``barrier``, ``vip``, ...); ``class_name`` is what the model called it
+    (``bus``, ``truck``); ``mask`` is an optional boolean image of its pixels.
+    """
+
+    kind: str
+    box: BoxXYXY
+    score: float = 1.0
+    class_name: str = ""
+    track_id: int | None = None
+    mask: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def centre_px(self) -> tuple[float, float]:
+        x1, y1, x2, y2 = self.box
+        return 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+
+    @property
+    def width_px(self) -> float:
+        return self.box[2] - self.box[0]
+
+    def to_json(self) -> dict:
+        return {
+            "kind": self.kind,
+            "class": self.class_name or self.kind,
+            "score": round(float(self.score), 4),
+            "box": [round(float(v), 1) for v in self.box],
+            "track_id": self.track_id,
+        }
+
+
+@dataclass
+class Observation:
+    """Everything the local planner sees in one frame.
+
+    ``depth_m`` is metric depth (camera z, metres; NaN where unknown);
+    ``road_mask`` marks the walkable surface the paper's road-edge check
+    looks for (the footpath the VIP walks on); ``drone_position_ned_m`` and
+    ``drone_yaw_rad`` place the camera so pixels can become metres.
+    """
+
+    frame_bgr: np.ndarray
+    camera: CameraModel
+    vip: Detection | None = None
+    obstacles: list[Detection] = field(default_factory=list)
+    road_mask: np.ndarray | None = None
+    depth_m: np.ndarray | None = None
+    drone_position_ned_m: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -3.5]))
+    drone_yaw_rad: float = 0.0
+    time_s: float = 0.0
+    frame_index: int = 0
+
+    @property
+    def height_above_ground_m(self) -> float:
+        return float(-self.drone_position_ned_m[2])
+
+
+@dataclass
+class ObstacleAssessment:
+    """One obstacle judged against the VIP: how far, how fast it closes, how urgent."""
+
+    detection: Detection
+    distance_m: float
+    ahead_m: float
+    level: Level
+    approach_rate_m_s: float | None = None
+
+    def to_json(self) -> dict:
+        out = self.detection.to_json()
+        out.update(
+            distance_m=round(self.distance_m, 2) if np.isfinite(self.distance_m) else None,
+            ahead_m=round(self.ahead_m, 2) if np.isfinite(self.ahead_m) else None,
+            level=self.level.value,
+            approach_rate_m_s=None if self.approach_rate_m_s is None else round(self.approach_rate_m_s, 2),
+        )
+        return out
+
+
+@dataclass
+class Heading:
+    """The partition the VIP should walk towards and the angle to it.
+
+    ``angle_rad`` is positive to the right of straight ahead (like NED yaw);
+    ``name`` is the cue ("left", "straight", "right"; "far left"/"far right"
+    for n = 5).
+    """
+
+    partition: int
+    n_partitions: int
+    angle_rad: float
+    name: str
+    free_width_m: float
+
+    def to_json(self) -> dict:
+        return {
+            "partition": self.partition,
+            "n_partitions": self.n_partitions,
+            "angle_deg": round(float(np.degrees(self.angle_rad)), 1),
+            "name": self.name,
+            "free_width_m": round(self.free_width_m, 2) if np.isfinite(self.free_width_m) else None,
+        }
+
+
+@dataclass
+class RoadEdge:
+    """Algorithm 3's verdict for one side of the VIP."""
+
+    side: str
+    box: BoxXYXY
+    mean_value: float
+    warning: bool
+
+
+@dataclass
+class LocalDecision:
+    """What the local planner says for one frame.
+
+    ``heading`` is None when no partition is safe, and then ``reroute`` is
+    True: the mission manager must ask the global planner for a new route.
+    ``reasons`` are short human-readable sentences (for logs and cues).
+    """
+
+    heading: Heading | None
+    obstacles: list[ObstacleAssessment] = field(default_factory=list)
+    road_edges: list[RoadEdge] = field(default_factory=list)
+    reroute: bool = False
+    reasons: list[str] = field(default_factory=list)
+    partition_mean_depth_m: list[float] = field(default_factory=list)
+    partition_free_width_m: list[float] = field(default_factory=list)
+    vip_visible: bool = True
+    time_s: float = 0.0
+
+    @property
+    def road_edge_warning(self) -> bool:
+        return any(edge.warning for edge in self.road_edges)
+
+    def to_json(self) -> dict:
+        return {
+            "time_s": round(self.time_s, 3),
+            "heading": None if self.heading is None else self.heading.to_json(),
+            "reroute": self.reroute,
+            "vip_visible": self.vip_visible,
+            "road_edge_warning": self.road_edge_warning,
+            "road_edges": [
+                {"side": e.side, "box": [round(v, 1) for v in e.box], "mean": round(e.mean_value, 1), "warning": e.warning}
+                for e in self.road_edges
+            ],
+            "obstacles": [o.to_json() for o in self.obstacles],
+            "partition_mean_depth_m": [round(v, 2) if np.isfinite(v) else None for v in self.partition_mean_depth_m],
+            "partition_free_width_m": [round(v, 2) if np.isfinite(v) else None for v in self.partition_free_width_m],
+            "reasons": list(self.reasons),
+        }
