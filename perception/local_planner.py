@@ -377,7 +377,10 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
         h_mean = [float("nan")] * config.n_partitions
 
     # Sort H: farthest mean first (= the paper's increasing MiDaS inverse depth).
-    order = sorted(range(config.n_partitions), key=lambda j: (-(h_mean[j] if math.isfinite(h_mean[j]) else -1.0), -free.widths_m[j]))
+    # Ties (to the centimetre) go to the wider partition, then to the one nearest straight ahead.
+    centre = config.n_partitions // 2
+    order = sorted(range(config.n_partitions), key=lambda j: (-round(h_mean[j] if math.isfinite(h_mean[j]) else -1.0, 2),
+                                                              -round(free.widths_m[j], 2), abs(j - centre)))
     heading: Heading | None = None
     for j in order:
         name = heading_name(j, config.n_partitions)

@@ -291,11 +291,13 @@ def scenario_overhanging_tree() -> Scenario:
 def scenario_parked_cars() -> Scenario:
     """Paper scenario 2: the VIP walks at the side of a street with parked cars.
 
-    The nearest car is within the danger distance and blocks the left and
-    centre of the way; farther cars are warnings.  Expected: right.
+    The nearest car is within the danger distance and blocks the centre of
+    the way; another car stands ahead on the left (the carriageway side);
+    farther cars are warnings.  Expected: right.
     """
     w = street(StreetLayout(road_east_min_m=-8.0, kerb_east_m=2.5, footpath_east_max_m=6.0))
-    w.add(parked_car(4.4, -0.7, CAR_COLOURS[0], name="near car"))
+    w.add(parked_car(4.4, 0.1, CAR_COLOURS[0], name="near car"))
+    w.add(parked_car(5.5, -2.6, CAR_COLOURS[2], name="left car"))
     w.add(parked_car(10.5, -1.0, CAR_COLOURS[1], name="far car"))
     w.add(parked_car(16.5, -1.0, CAR_COLOURS[3], name="farther car"))
     return Scenario("parked-cars", w, 0.0, 0.3, _drone_behind(0.0, 0.3), expected_heading="right",

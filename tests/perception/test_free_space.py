@@ -1,0 +1,88 @@
+"""Algorithm 2 against hand-computed widths, and Algorithm 1's choices on hand-made observations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.camera import CameraModel
+from perception.local_planner import (
+    PlannerConfig,
+    free_space_widths,
+    merge_intervals,
+    obstacle_avoidance,
+    partition_bounds,
+    partition_mean_depth,
+    exclude_vip_pixels,
+)
+from perception.types import Detection, Observation
+
+BOUNDS = partition_bounds(600, 3)  # [0,200), [200,400), [400,600)
+FX = 500.0
+
+
+def test_partitions_are_equal_and_odd_counts_only():
+    assert BOUNDS == [(0.0, 200.0), (200.0, 400.0), (400.0, 600.0)]
+    with pytest.raises(ValueError):
+        PlannerConfig(n_partitions=4)
+
+
+def test_gap_between_two_boxes_in_one_partition():
+    # boxes [10,50] and [150,190] in P0, both 5 m away: gap 100 px -> 100*5/500 = 1.0 m
+    free = free_space_widths([(10, 50, 5.0), (150, 190, 5.0)], BOUNDS, FX, default_depth_m=5.0)
+    assert free.widths_px[0] == pytest.approx(100.0)
+    assert free.widths_m[0] == pytest.approx(1.0)
+    assert free.occupied == [True, False, False]
+    # P1 and P2 are untouched by boxes: full partition widths, 200 px = 2.0 m at 5 m.
+    assert free.widths_m[1] == pytest.approx(2.0)
+    assert free.widths_m[2] == pytest.approx(2.0)
+
+
+def test_overlapping_boxes_are_merged_before_measuring():
+    merged = merge_intervals([(120, 260, 4.0), (20, 150, 6.0), (250, 300, 5.0)])
+    assert merged == [(20, 300, 4.0)]
+    free = free_space_widths([(120, 260, 4.0), (20, 150, 6.0), (250, 300, 5.0)], BOUNDS, FX, 5.0)
+    # Free: [0,20) at 4 m and [300,600) at 4 m.  P0 best = 20 px, P1 = [300,400) = 100 px, P2 = 200 px.
+    assert free.widths_px == pytest.approx([20.0, 100.0, 200.0])
+    assert free.widths_m == pytest.approx([20 * 4 / FX, 100 * 4 / FX, 200 * 4 / FX])
+
+
+def test_gap_spanning_partitions_is_split_at_the_partition_border():
+    # One box [0,150] and one [450,600]: gap [150,450] spans P0 end, all of P1, P2 start.
+    free = free_space_widths([(0, 150, 5.0), (450, 600, 3.0)], BOUNDS, FX, 5.0)
+    assert free.widths_px == pytest.approx([50.0, 200.0, 50.0])
+    # Converted at the mean depth of the two bounding boxes, 4 m.
+    assert free.widths_m == pytest.approx([50 * 4 / FX, 200 * 4 / FX, 50 * 4 / FX])
+    assert free.best_gap_px[1] == (200.0, 400.0)
+
+
+def test_partition_mean_depth_ignores_vip_pixels_and_clips_far_values():
+    depth = np.full((100, 600), 10.0, dtype=np.float32)
+    depth[:, 0:200] = 2.0
+    depth[:, 400:600] = 50.0  # beyond the clip: counts as 15 m
+    vip = Detection("vip", (250, 40, 350, 100))
+    depth[40:100, 250:350] = 0.5  # the VIP itself is near, but must not count
+    h = partition_mean_depth(exclude_vip_pixels(depth, vip), BOUNDS, clip_m=15.0)
+    assert h == pytest.approx([2.0, 10.0, 15.0])
+
+
+def _observation(obstacles, depth_value=8.0):
+    camera = CameraModel(640, 480, pitch_down_deg=30.0)
+    depth = np.full((480, 640), depth_value, dtype=np.float32)
+    return Observation(np.zeros((480, 640, 3), np.uint8), camera, None, obstacles, None, depth,
+                       np.array([0.0, 0.0, -3.5]), 0.0)
+
+
+def test_no_obstacles_means_straight_ahead():
+    d = obstacle_avoidance(_observation([]))
+    assert d.heading.name == "straight" and not d.reroute
+    assert not d.vip_visible
+
+
+def test_an_obstacle_wall_across_every_partition_requests_reroute():
+    # A box across the whole width whose bottom is on the ground about 2 m ahead of the VIP stand-in.
+    wall = Detection("barrier", (0, 250, 640, 330), mask=None)
+    obs = _observation([wall])
+    obs.depth_m = None  # ground-plane geometry places the box by its bottom edge
+    d = obstacle_avoidance(obs, PlannerConfig())
+    assert d.reroute and d.heading is None

@@ -1,0 +1,111 @@
+"""The paper's three scenarios (plus a road closure) rendered by the synthetic camera, end to end.
+
+Every frame goes through the real pipeline: the HSV vest detector finds the
+VIP in the rendered pixels, ground-truth boxes stand in for the detector,
+ground-truth depth for MiDaS, and Algorithms 1-3 decide.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from perception.annotate import DANGER_RED, HEADING_GREEN, VIP_BLUE, WARNING_YELLOW, annotate
+from perception.local_planner import partition_bounds
+from perception.pipeline import PerceptionPipeline, PipelineConfig
+from perception.types import Level
+from sitl.camera import SyntheticCamera
+from sitl.world import (
+    scenario_blocked_path,
+    scenario_crowd,
+    scenario_overhanging_tree,
+    scenario_parked_cars,
+)
+
+
+def run_scenario(scenario, frames: int = 1):
+    camera = SyntheticCamera(scenario.world)
+    pipeline = PerceptionPipeline(PipelineConfig(tracker="none"))
+    result = None
+    for i in range(frames):
+        frame = camera.render(scenario.drone_position_ned_m, scenario.drone_yaw_rad,
+                              (scenario.vip_north_m, scenario.vip_east_m), 0.0, i / 30)
+        result = pipeline.process(frame)
+    return result
+
+
+def test_overhanging_tree_in_the_vips_partition_sends_the_vip_right():
+    result = run_scenario(scenario_overhanging_tree())
+    d = result.decision
+    assert d.heading is not None and d.heading.name == "right"
+    assert not d.reroute
+    # The tree is no detector class: only depth sees it, as in the paper.
+    assert result.observation.obstacles == []
+    h_left, h_centre, h_right = d.partition_mean_depth_m
+    assert h_centre < h_right and h_left < h_right
+    assert d.heading.angle_rad > 0
+
+
+def test_nearest_parked_car_is_danger_and_the_vip_is_sent_right():
+    d = run_scenario(scenario_parked_cars()).decision
+    assert d.heading is not None and d.heading.name == "right"
+    by_name = {a.detection.class_name: a for a in d.obstacles}
+    assert by_name["near car"].level is Level.DANGER
+    assert by_name["far car"].level is Level.WARNING
+    assert by_name["near car"].distance_m < by_name["far car"].distance_m < by_name["farther car"].distance_m
+    # The near car blocks the centre: its free width is below what the VIP needs.
+    assert d.partition_free_width_m[1] < 0.8 <= d.partition_free_width_m[2]
+
+
+def test_crowd_with_the_least_filled_partition_on_the_left_sends_the_vip_left():
+    d = run_scenario(scenario_crowd()).decision
+    assert d.heading is not None and d.heading.name == "left"
+    assert d.heading.angle_rad < 0
+    assert any(a.level is Level.DANGER and a.detection.kind == "person" for a in d.obstacles)
+    assert np.argmax(d.partition_mean_depth_m) == 0
+
+
+def test_barriers_across_the_whole_way_request_a_reroute():
+    d = run_scenario(scenario_blocked_path()).decision
+    assert d.reroute is True and d.heading is None
+    assert all(w < 0.8 for w in d.partition_free_width_m)
+    assert any("re-route" in r for r in d.reasons)
+
+
+def test_the_vip_is_found_by_the_vest_and_not_counted_as_an_obstacle():
+    result = run_scenario(scenario_crowd())
+    vip = result.observation.vip
+    assert vip is not None
+    truth = result.observation  # the VIP stands in the middle of the image
+    cx, _ = vip.centre_px
+    assert abs(cx - truth.camera.cx) < 15
+    assert all(o.kind != "vip" for o in result.observation.obstacles)
+
+
+def test_annotated_frame_uses_the_papers_colours():
+    result = run_scenario(scenario_parked_cars())
+    image = annotate(result.observation, result.decision)
+
+    def has(colour, box):
+        x1, y1, x2, y2 = (int(v) for v in box)
+        patch = image[max(0, y1 - 2):y2 + 3, max(0, x1 - 2):x2 + 3].reshape(-1, 3)
+        return bool(np.any(np.all(patch == np.array(colour, dtype=np.uint8), axis=1)))
+
+    by_name = {a.detection.class_name: a for a in result.decision.obstacles}
+    assert has(DANGER_RED, by_name["near car"].detection.box)
+    assert has(WARNING_YELLOW, by_name["far car"].detection.box)
+    assert has(VIP_BLUE, result.observation.vip.box)
+    x0, x1 = partition_bounds(image.shape[1], 3)[2]
+    assert has(HEADING_GREEN, (x0, 0, x1, image.shape[0]))
+
+
+@pytest.mark.parametrize("brightness", [0.5, 1.6])
+def test_decision_holds_under_lighting_changes(brightness):
+    from sitl.camera import CameraNoise
+
+    scenario = scenario_parked_cars()
+    camera = SyntheticCamera(scenario.world, noise=CameraNoise(brightness=brightness, pixel_sigma=4.0))
+    frame = camera.render(scenario.drone_position_ned_m, 0.0, (scenario.vip_north_m, scenario.vip_east_m))
+    d = PerceptionPipeline(PipelineConfig(tracker="none")).process(frame).decision
+    assert d.vip_visible
+    assert d.heading is not None and d.heading.name == "right"
