@@ -100,14 +100,17 @@ def turn_by_turn(route: Route, straight_threshold_deg: float = 30.0) -> list[Cue
     compass = COMPASS[int(((first_bearing + 22.5) % 360.0) // 45.0)]
     cues.append(Cue(0.0, 0.0, f"head {compass}", way_label(legs[0]), float(legs[0].latitudes_deg[0]), float(legs[0].longitudes_deg[0])))
     along = 0.0
-    for previous, leg in zip(legs, legs[1:]):
-        along += previous.length_m
-        turn = signed_turn_deg(_leg_bearings(previous)[1], _leg_bearings(leg)[0])
-        same_way = way_label(previous) == way_label(leg)
-        if abs(turn) <= straight_threshold_deg and (same_way or way_label(leg).startswith("the unnamed")):
-            continue  # nothing for the walker to do or notice
-        cues.append(Cue(along, turn, turn_word(turn, straight_threshold_deg), way_label(leg), float(leg.latitudes_deg[0]), float(leg.longitudes_deg[0])))
-    along += legs[-1].length_m
+    previous = None
+    for leg in route.legs:
+        bearings = _leg_bearings(leg)
+        if bearings is not None and previous is not None:
+            turn = signed_turn_deg(_leg_bearings(previous)[1], bearings[0])
+            same_way = way_label(previous) == way_label(leg)
+            if not (abs(turn) <= straight_threshold_deg and (same_way or way_label(leg).startswith("the unnamed"))):
+                cues.append(Cue(along, turn, turn_word(turn, straight_threshold_deg), way_label(leg), float(leg.latitudes_deg[0]), float(leg.longitudes_deg[0])))
+        if bearings is not None:
+            previous = leg
+        along += leg.length_m
     cues.append(Cue(along, 0.0, "arrive", "", float(legs[-1].latitudes_deg[-1]), float(legs[-1].longitudes_deg[-1])))
     return cues
 

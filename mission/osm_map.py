@@ -18,11 +18,13 @@ import hashlib
 import logging
 import os
 import re
+import socket
 import tempfile
 from collections.abc import Iterator, Mapping
 from importlib.metadata import version as package_version
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import networkx as nx
 import osmnx as ox
@@ -202,6 +204,17 @@ def load_walk_graph(
     return graph
 
 
+def _require_reachable(url: str, timeout_s: float = 5.0) -> None:
+    """Fail fast when a server cannot be reached: osmnx would otherwise wait a minute before its first try."""
+    parts = urlsplit(url)
+    port = parts.port or (443 if parts.scheme == "https" else 80)
+    try:
+        with socket.create_connection((parts.hostname or "", port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise MapLoadError(f"cannot reach {parts.hostname}:{port} to download the map (offline?): {exc}") from exc
+
+
 def download_walk_graph(
     *,
     place: str | None = None,
@@ -241,6 +254,9 @@ def download_walk_graph(
         cached = _load_cache(cache_path)
         if cached is not None:
             return cached
+    if bbox is None:
+        _require_reachable(ox.settings.nominatim_url)
+    _require_reachable(ox.settings.overpass_url)
     saved_cache_folder = ox.settings.cache_folder
     ox.settings.cache_folder = str(root / "http")
     try:
