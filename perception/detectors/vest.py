@@ -40,6 +40,10 @@ FLUORESCENT_ORANGE = VestColourRange("fluorescent orange", 4, 18, min_saturation
 class HazardVestDetector:
     """Finds the largest fluorescent blob and reports it as the VIP.
 
+    By default only fluorescent yellow-green counts: orange also matches
+    warm lamps and skin in shade (it fired on a ceiling light in a test
+    photo), so add ``FLUORESCENT_ORANGE`` to ``colours`` only for orange vests.
+
     ``min_area_fraction`` of the image rejects specks (a yellow sign far
     away).  The score is the fraction of the blob's box filled by vest
     pixels (a vest is compact; a thin yellow line is not).
@@ -47,7 +51,7 @@ class HazardVestDetector:
 
     name = "hazard-vest"
 
-    def __init__(self, colours: tuple[VestColourRange, ...] = (FLUORESCENT_YELLOW, FLUORESCENT_ORANGE),
+    def __init__(self, colours: tuple[VestColourRange, ...] = (FLUORESCENT_YELLOW,),
                  min_area_fraction: float = 0.0004, min_fill: float = 0.25) -> None:
         self.colours = colours
         self.min_area_fraction = min_area_fraction
