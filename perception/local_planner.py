@@ -57,6 +57,7 @@ class PlannerConfig:
     behind_tolerance_m: float = 0.5
     obstacle_min_height_m: float = 0.15
     depth_clip_m: float = 15.0
+    depth_stride_px: int = 2
     road_edge_box_m: float = 0.5
     road_edge_threshold: float = 127.5
     hysteresis_frames: int = 3
@@ -125,8 +126,8 @@ def exclude_vip_pixels(depth_m: np.ndarray, vip: Detection | None) -> np.ndarray
     out = np.array(depth_m, dtype=np.float32, copy=True)
     if vip is None:
         return out
-    if vip.mask is not None and vip.mask.shape == out.shape:
-        out[vip.mask] = np.nan
+    if vip.mask is not None and vip.mask.shape[1] == out.shape[1] and vip.mask.shape[0] >= out.shape[0]:
+        out[vip.mask[: out.shape[0]]] = np.nan  # depth may be cropped to the rows ahead of the VIP
     else:
         x1, y1, x2, y2 = (int(round(c)) for c in vip.box)
         out[max(0, y1):max(0, y2), max(0, x1):max(0, x2)] = np.nan
@@ -134,18 +135,18 @@ def exclude_vip_pixels(depth_m: np.ndarray, vip: Detection | None) -> np.ndarray
 
 
 def partition_mean_depth(depth_m: np.ndarray, bounds: list[tuple[float, float]], rows_until: int | None = None,
-                         clip_m: float = 15.0) -> list[float]:
+                         clip_m: float = 15.0, stride_px: int = 1) -> list[float]:
     """H(i): mean depth of each partition's pixels (paper Eq. 3), NaNs ignored.
 
     Depths beyond ``clip_m`` count as ``clip_m`` (open space); only rows above
     ``rows_until`` (the VIP's feet: the scene ahead of the VIP) are used.
-    A partition with no valid pixel gets NaN.
+    ``stride_px`` > 1 averages every n-th pixel (the mean barely changes, the
+    cost falls by n^2).  A partition with no valid pixel gets NaN.
     """
     region = depth_m if rows_until is None else depth_m[: max(1, int(rows_until))]
-    region = np.minimum(region, np.float32(clip_m))
     out = []
     for x0, x1 in bounds:
-        part = region[:, int(round(x0)) : int(round(x1))]
+        part = np.minimum(region[::stride_px, int(round(x0)) : int(round(x1)) : stride_px], np.float32(clip_m))
         valid = np.isfinite(part)
         out.append(float(part[valid].mean()) if valid.any() else float("nan"))
     return out
@@ -199,11 +200,11 @@ def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_h
     x2, y2 = min(cam.width_px, max(x2, x1 + 1)), min(cam.height_px, max(y2, y1 + 1))
     forward = np.array([math.cos(obs.drone_yaw_rad), math.sin(obs.drone_yaw_rad)])
     if obs.depth_m is not None:
-        vv, uu = np.mgrid[y1:y2:stride_px, x1:x2:stride_px]
-        depth = obs.depth_m[vv, uu]
+        depth = obs.depth_m[y1:y2:stride_px, x1:x2:stride_px]
+        vv, uu = np.meshgrid(np.arange(y1, y2, stride_px), np.arange(x1, x2, stride_px), indexing="ij")
         keep = np.isfinite(depth)
         if det.mask is not None and det.mask.shape == obs.depth_m.shape:
-            keep &= det.mask[vv, uu]
+            keep &= det.mask[y1:y2:stride_px, x1:x2:stride_px]
         if keep.any():
             uu, vv, depth = uu[keep], vv[keep], depth[keep]
             origin = cam.camera_position_ned(obs.drone_position_ned_m, obs.drone_yaw_rad)
@@ -369,9 +370,9 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
     free = free_space_widths(intervals, bounds, cam.fx, default_depth)
 
     if obs.depth_m is not None:
-        depth = exclude_vip_pixels(obs.depth_m, obs.vip)
         rows_until = int(obs.vip.box[3]) if obs.vip is not None else None
-        h_mean = partition_mean_depth(depth, bounds, rows_until, config.depth_clip_m)
+        depth = exclude_vip_pixels(obs.depth_m[: rows_until or None], obs.vip)
+        h_mean = partition_mean_depth(depth, bounds, None, config.depth_clip_m, config.depth_stride_px)
     else:
         reasons.append("no depth map: partitions ranked by free width only")
         h_mean = [float("nan")] * config.n_partitions

@@ -177,7 +177,7 @@ class PerceptionPipeline:
         obstacles = self._detect(frame if from_sim else None, image)
         vip = self._detect_vip(frame if from_sim else None, image, obstacles, cam, position, yaw)
         if vip is not None:
-            obstacles = _drop_vip_from_obstacles(vip, obstacles)
+            vip, obstacles = _separate_vip(vip, obstacles)
         timings["detect"] = time.perf_counter() - t0
 
         # track
@@ -237,7 +237,9 @@ class PerceptionPipeline:
             if sim_frame is None:
                 raise PipelineConfigError("ground-truth depth needs frames from sitl.camera; use --depth ground-plane or pydnet")
             return sim_frame.depth_m
-        ground = (self._ground if cam is self.camera else GroundPlaneDepth(cam)).depth(height)
+        if self._ground.camera != cam:
+            self._ground = GroundPlaneDepth(cam)
+        ground = self._ground.depth(height)
         if name == "ground-plane":
             return ground
         backend = self._depth_backend
@@ -283,8 +285,13 @@ def self_calibrated_depth(relative: np.ndarray, ground_depth_m: np.ndarray, inve
     return replace(calib, max_m=100.0).to_metres(np.clip(full, lo - span, hi + 3 * span))
 
 
-def _drop_vip_from_obstacles(vip: Detection, obstacles: list[Detection]) -> list[Detection]:
-    """Remove the detector's 'person' box that is the VIP (it contains the vest)."""
+def _separate_vip(vip: Detection, obstacles: list[Detection]) -> tuple[Detection, list[Detection]]:
+    """Take the detector's 'person' that is the VIP (it contains the vest) out of the obstacles.
+
+    If that person came with an instance mask (a ``-seg`` model), the VIP
+    gets it, and the union of both boxes: the paper's VIP mask from instance
+    segmentation.
+    """
     vx1, vy1, vx2, vy2 = vip.box
     vcx, vcy = 0.5 * (vx1 + vx2), 0.5 * (vy1 + vy2)
     best, best_overlap = None, 0.0
@@ -299,8 +306,12 @@ def _drop_vip_from_obstacles(vip: Detection, obstacles: list[Detection]) -> list
         if overlap > best_overlap:
             best, best_overlap = i, overlap
     if best is None or best_overlap < 0.5:
-        return obstacles
-    return [d for i, d in enumerate(obstacles) if i != best]
+        return vip, obstacles
+    person = obstacles[best]
+    if person.mask is not None:
+        x1, y1, x2, y2 = person.box
+        vip = replace(vip, box=(min(x1, vx1), min(y1, vy1), max(x2, vx2), max(y2, vy2)), mask=person.mask)
+    return vip, [d for i, d in enumerate(obstacles) if i != best]
 
 
 def default_model_path(*parts: str) -> Path:

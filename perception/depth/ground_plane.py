@@ -22,11 +22,11 @@ class GroundPlaneDepth:
         self.camera = camera
         self.far_m = far_m
         # The ray's down component depends only on the pitch and the row (yaw-free).
-        self._down = camera.pixel_rays_world(0.0)[..., 2].astype(np.float32)
+        down = camera.pixel_rays_world(0.0)[..., 2].astype(np.float32)
+        with np.errstate(divide="ignore"):
+            self._inv_down = np.where(down > 1e-6, np.float32(1.0) / down, np.float32(np.inf)).astype(np.float32)
 
     def depth(self, height_m: float) -> np.ndarray:
         if not np.isfinite(height_m) or height_m <= 0:
             raise ValueError(f"height above ground must be positive, got {height_m}")
-        with np.errstate(divide="ignore"):
-            z = np.where(self._down > 1e-6, np.float32(height_m) / self._down, np.float32(self.far_m))
-        return np.minimum(z, np.float32(self.far_m)).astype(np.float32)
+        return np.minimum(self._inv_down * np.float32(height_m), np.float32(self.far_m))

@@ -109,3 +109,17 @@ def test_decision_holds_under_lighting_changes(brightness):
     d = PerceptionPipeline(PipelineConfig(tracker="none")).process(frame).decision
     assert d.vip_visible
     assert d.heading is not None and d.heading.name == "right"
+
+
+def test_detector_person_containing_the_vest_is_the_vip_not_an_obstacle():
+    from perception.pipeline import _separate_vip
+    from perception.types import Detection
+
+    vest = Detection("vip", (100, 100, 140, 160), 0.9, "hazard vest")
+    mask = np.zeros((480, 640), dtype=bool)
+    mask[80:230, 95:150] = True
+    person = Detection("person", (95, 80, 150, 230), 0.8, "person", mask=mask)
+    other = Detection("person", (300, 80, 340, 200), 0.8, "person")
+    vip, obstacles = _separate_vip(vest, [person, other])
+    assert obstacles == [other]
+    assert vip.box == (95, 80, 150, 230) and vip.mask is mask
