@@ -86,17 +86,20 @@ class WalkNetwork:
 
     # -- construction helpers ------------------------------------------------
     def _compute_bearings(self) -> None:
-        """Geodesic azimuth at the start and at the end of every edge shape, degrees."""
-        start, end = np.zeros(self.n_edges), np.zeros(self.n_edges)
-        for e in range(self.n_edges):
-            lat, lon = self.edge_lat[e], self.edge_lon[e]
-            az, _, dist = WGS84.inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
-            az, dist = np.atleast_1d(az), np.atleast_1d(dist)
-            moving = np.nonzero(dist > 1e-6)[0]
-            if len(moving) == 0:
-                continue
-            start[e] = az[moving[0]] % 360.0
-            end[e] = az[moving[-1]] % 360.0
+        """Geodesic azimuth at the start and at the end of every edge shape, degrees (one vectorised Geod call)."""
+        counts = np.array([len(lat) for lat in self.edge_lat], dtype=np.int64)
+        offsets = np.concatenate([[0], np.cumsum(counts)])
+        lat, lon = np.concatenate(self.edge_lat), np.concatenate(self.edge_lon)
+        az, _, dist = WGS84.inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
+        az, dist = np.asarray(az) % 360.0, np.asarray(dist)
+        first, last = offsets[:-1], offsets[1:] - 2  # first and last segment of each edge
+        start, end = az[first].copy(), az[last].copy()
+        # a zero-length first/last segment (duplicate vertex) has no direction: look further in
+        for e in np.nonzero((dist[first] <= 1e-6) | (dist[last] <= 1e-6))[0]:
+            segments = np.arange(first[e], last[e] + 1)
+            moving = segments[dist[segments] > 1e-6]
+            if len(moving):
+                start[e], end[e] = az[moving[0]], az[moving[-1]]
         self.edge_start_bearing_deg = start
         self.edge_end_bearing_deg = end
 
@@ -118,11 +121,9 @@ class WalkNetwork:
             self.in_edges[int(self.edge_head[e])].append(e)
 
     def _build_spatial_index(self) -> None:
-        lines = []
-        for e in range(self.n_edges):
-            enu = self.frame.to_enu(self.edge_lat[e], self.edge_lon[e])
-            lines.append(LineString(enu[:, :2]))
-        self.edge_lines_enu = np.array(lines, dtype=object)
+        counts = np.array([len(lat) for lat in self.edge_lat], dtype=np.int64)
+        enu = self.frame.to_enu(np.concatenate(self.edge_lat), np.concatenate(self.edge_lon))
+        self.edge_lines_enu = shapely.linestrings(enu[:, :2], indices=np.repeat(np.arange(self.n_edges), counts))
         self._line_length_enu = shapely.length(self.edge_lines_enu)
         self._tree = shapely.STRtree(self.edge_lines_enu)
 

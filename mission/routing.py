@@ -147,7 +147,9 @@ class RoutePlanner:
         order = np.argsort(self._edge_pair, kind="stable")
         bounds = np.searchsorted(self._edge_pair[order], np.arange(len(unique_codes) + 1))
         self._pair_edges = [order[bounds[p]:bounds[p + 1]] for p in range(len(unique_codes))]
-        pair_best = np.array([edges[np.argmin(self.edge_cost[edges])] for edges in self._pair_edges], dtype=np.int64)
+        by_pair_then_cost = np.lexsort((self.edge_cost, self._edge_pair))
+        first_of_pair = np.searchsorted(self._edge_pair[by_pair_then_cost], np.arange(len(unique_codes)))
+        pair_best = by_pair_then_cost[first_of_pair].astype(np.int64)
         self._pair_best_edge = pair_best
         self._node_graph = CsrSearchGraph(
             net.n_nodes, unique_codes // net.n_nodes, unique_codes % net.n_nodes, self.edge_cost[pair_best],

@@ -11,7 +11,8 @@ import math
 
 from flightstack.mission_items import MissionItem
 from mission.errors import InvalidCoordinateError
-from mission.waypoints import Waypoints
+from mission.routing import Route
+from mission.waypoints import Waypoints, route_waypoints
 
 
 def mission_items(
@@ -38,3 +39,15 @@ def mission_items(
     if return_to_launch:
         items.append(MissionItem.return_to_launch(len(items)))
     return items
+
+
+def route_mission_items(
+    route: Route,
+    spacing_m: float = 10.0,
+    altitude_m: float = 4.0,
+    *,
+    takeoff: bool = True,
+    return_to_launch: bool = False,
+) -> list[MissionItem]:
+    """Shortcut: waypoints every ``spacing_m`` along a route, then :func:`mission_items`."""
+    return mission_items(route_waypoints(route, spacing_m=spacing_m), altitude_m, takeoff=takeoff, return_to_launch=return_to_launch)

@@ -17,7 +17,7 @@ from flightstack.mission_items import (
 )
 from mission.cues import turn_by_turn
 from mission.errors import InvalidCoordinateError
-from mission.export import mission_items, qgc_plan, route_geojson, route_gpx, write_geojson, write_gpx, write_qgc_plan
+from mission.export import mission_items, qgc_plan, route_mission_items, route_geojson, route_gpx, write_geojson, write_gpx, write_qgc_plan
 from mission.waypoints import route_waypoints
 
 from .conftest import DEMO_DESTINATION, DEMO_START
@@ -74,6 +74,8 @@ def test_mission_items_use_the_shared_flightstack_type(distance_planner):
     assert len(items) == len(waypoints) + 2
     assert items[-1].command == MAV_CMD_NAV_RETURN_TO_LAUNCH and items[-1].frame == MAV_FRAME_MISSION
     assert items[1].latitude_deg == pytest.approx(waypoints.latitudes_deg[0], abs=1e-7)
+    shortcut = route_mission_items(route, spacing_m=20.0, altitude_m=4.0, return_to_launch=True)
+    assert [(i.command, i.x, i.y) for i in shortcut] == [(i.command, i.x, i.y) for i in items]
     plain = mission_items(waypoints, altitude_m=4.0, takeoff=False)
     assert plain[0].command == MAV_CMD_NAV_WAYPOINT and len(plain) == len(waypoints)
     for bad in (0.0, -3.0, 500.0, math.nan):
