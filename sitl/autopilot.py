@@ -414,7 +414,9 @@ class MockAutopilot:
         for ev in events:
             if ev == "takeoff_done" and st.nav_mode == FlightMode.TAKEOFF:
                 # PX4 hands over to Hold (AUTO.LOITER) while still climbing.
-                st.set_user_mode(FlightMode.LOITER)
+                st.set_nav_mode(FlightMode.LOITER)
+                if st.user_mode in (FlightMode.TAKEOFF,):
+                    st.set_user_mode(FlightMode.LOITER)
             elif ev.startswith("reached:"):
                 seq = int(ev.split(":")[1])
                 self._broadcast(lambda mav, seq=seq: mav.mission_item_reached_encode(seq))
@@ -424,7 +426,7 @@ class MockAutopilot:
                 self._broadcast(lambda mav: self._mission_current_msg(mav))
             elif ev == "rtl_requested":
                 st.set_user_mode(FlightMode.LOITER)
-                st.set_user_mode(FlightMode.RTL)
+                st.set_nav_mode(FlightMode.RTL)
                 st.announce(SEVERITY_INFO, "Returning to launch")
                 self.navigator.activate(FlightMode.RTL, st, self._est_pos, self._est_vel, self.vehicle.state.yaw_rad)
         if st.nav_mode == FlightMode.MISSION and self.navigator.progress.last_reached_seq >= 0 and st.time_s >= self._reached_resend_s:
@@ -673,9 +675,9 @@ class MockAutopilot:
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             self._ack(ep, msg, self._takeoff(p))
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
-            self._ack(ep, msg, self.commander.set_mode(FlightMode.LAND))
+            self._ack(ep, msg, self.commander.set_mode(FlightMode.LAND, intended=False))
         elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self._ack(ep, msg, self.commander.set_mode(FlightMode.RTL))
+            self._ack(ep, msg, self.commander.set_mode(FlightMode.RTL, intended=False))
         elif cmd == mavlink.MAV_CMD_MISSION_START:
             first = int(p[0]) if math.isfinite(p[0]) else 0
             if self.navigator.mission and first > 0:
@@ -757,7 +759,7 @@ class MockAutopilot:
         else:
             self.navigator._requested_takeoff_alt_m = math.nan
             st.announce(SEVERITY_INFO, f"Using default takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.1f} m")
-        return self.commander.set_mode(FlightMode.TAKEOFF)
+        return self.commander.set_mode(FlightMode.TAKEOFF, intended=False)
 
     def _reposition(self, p: list[float], frame: int) -> int:
         st = self.status

@@ -151,8 +151,13 @@ class Commander:
         self._activate(s.user_mode)
 
     # --- modes ----------------------------------------------------------------------------
-    def set_mode(self, mode: FlightMode) -> int:
-        """Commander's verdict on a DO_SET_MODE (the second COMMAND_ACK)."""
+    def set_mode(self, mode: FlightMode, intended: bool = True) -> int:
+        """Commander's verdict on a mode request (for DO_SET_MODE, the second COMMAND_ACK).
+
+        ``intended=False`` is for NAV_TAKEOFF/NAV_LAND/NAV_RETURN_TO_LAUNCH: PX4
+        flies the mode but keeps the user's intended mode, which is what the
+        vehicle shows again after a landing auto-disarm.
+        """
         s = self.status
         word = _PX4_MODE_WORDS.get(mode, mode.px4_name)
         if mode in MANUAL_MODES or mode in (FlightMode.FOLLOW_TARGET, FlightMode.PRECLAND):
@@ -173,7 +178,10 @@ class Commander:
             pass
         s.failsafe = False
         self._failsafe_pending_s = math.nan
-        s.set_user_mode(mode)
+        if intended:
+            s.set_user_mode(mode)
+        else:
+            s.set_nav_mode(mode)
         self._activate(mode)
         return ACCEPTED
 

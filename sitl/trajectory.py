@@ -89,6 +89,10 @@ class AutoTrajectory:
         self.finished = False
 
     def _apply_limits(self, lim: MotionLimits, ux: float, uy: float) -> None:
+        # A floor of 30 % on each axis: the vehicle may still move along an axis the new
+        # leg does not use (a cut corner), and a near-zero limit there makes the profile
+        # absurdly long.  It lets a diagonal run ~4 % faster than the nominal speed.
+        ux, uy = max(ux, 0.3), max(uy, 0.3)
         floor = 0.05
         inp = self._inp
         inp.max_velocity = [max(lim.horizontal_speed_m_s * ux, floor), max(lim.horizontal_speed_m_s * uy, floor), lim.down_speed_m_s]
@@ -108,7 +112,10 @@ class AutoTrajectory:
         inp.current_position = self.position.tolist()
         inp.current_velocity = self.velocity.tolist()
         inp.current_acceleration = self.acceleration.tolist()
-        result = self._otg.update(inp, self._out)
+        try:
+            result = self._otg.update(inp, self._out)
+        except (ValueError, RuntimeError):  # error codes the binding cannot map; treat as invalid input
+            result = None
         if result in (Result.Working, Result.Finished):
             self.position = np.array(self._out.new_position)
             self.velocity = np.array(self._out.new_velocity)

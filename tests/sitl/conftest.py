@@ -1,0 +1,112 @@
+"""Fixtures for the mock-autopilot tests: a running mock and a pymavlink ground station."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+
+import pytest
+from pymavlink import mavutil
+
+from sitl import MockAutopilot, SitlConfig
+
+
+class GroundStation:
+    """A plain pymavlink client on the API link, as a MAVProxy/QGC-style peer would be."""
+
+    def __init__(self, port: int = 14540, system_id: int = 255) -> None:
+        self.conn = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{port}", source_system=system_id, source_component=190, dialect="development"
+        )
+        self.mav = self.conn.mav
+        self.texts: list[str] = []
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def wait_heartbeat(self, timeout_s: float = 10.0):
+        msg = self.conn.wait_heartbeat(timeout=timeout_s)
+        assert msg is not None, "no HEARTBEAT from the mock autopilot"
+        return msg
+
+    def recv(self, types: str | list[str], timeout_s: float = 5.0, condition=None):
+        """Next message of ``types`` (satisfying ``condition``) within the timeout, else None."""
+        deadline = time.monotonic() + timeout_s
+        types = [types] if isinstance(types, str) else types
+        while time.monotonic() < deadline:
+            msg = self.conn.recv_match(blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+            if msg is None:
+                continue
+            if msg.get_type() == "STATUSTEXT":
+                self.texts.append(msg.text)
+            if msg.get_type() in types and (condition is None or condition(msg)):
+                return msg
+        return None
+
+    def latest_or_next(self, kind: str, timeout_s: float = 2.0):
+        """The last ``kind`` message already received (pymavlink keeps one per type), else the next."""
+        return self.conn.messages.get(kind) or self.recv(kind, timeout_s)
+
+    def command(self, command: int, *params: float, target_system: int = 1, wait_s: float = 0.5) -> list[int]:
+        """Send COMMAND_LONG and return every ACK result for it within ``wait_s``."""
+        p = list(params) + [0.0] * (7 - len(params))
+        self.mav.command_long_send(target_system, 1, command, 0, *p)
+        results = []
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            msg = self.recv("COMMAND_ACK", timeout_s=deadline - time.monotonic(), condition=lambda m: m.command == command)
+            if msg is not None:
+                results.append(msg.result)
+        return results
+
+    def set_mode(self, main: int, sub: int = 0, armed: bool = False) -> list[int]:
+        base = 1 | (128 if armed else 0)
+        return self.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, base, main, sub)
+
+    def send_position_setpoint(self, north: float, east: float, down: float, yaw: float = 0.0) -> None:
+        self.mav.set_position_target_local_ned_send(0, 1, 1, 1, 2552, north, east, down, 0, 0, 0, 0, 0, 0, yaw, 0)
+
+    def wait_ready(self, timeout_s: float = 20.0) -> None:
+        """Until SYS_STATUS says pre-arm checks pass (MAVSDK's is_armable)."""
+        msg = self.recv("SYS_STATUS", timeout_s, lambda m: m.onboard_control_sensors_health & 268435456)
+        assert msg is not None, "mock autopilot never became ready to arm"
+
+
+@pytest.fixture
+def autopilot_factory() -> Iterator:
+    started: list[MockAutopilot] = []
+
+    def make(**kwargs) -> MockAutopilot:
+        ap = MockAutopilot(SitlConfig(**kwargs)).start()
+        started.append(ap)
+        return ap
+
+    yield make
+    for ap in started:
+        ap.stop()
+        assert ap._error is None, f"autopilot loop crashed: {ap._error!r}"
+
+
+@pytest.fixture
+def gcs() -> Iterator[GroundStation]:
+    station = GroundStation()
+    yield station
+    station.close()
+
+
+def wait_until(predicate, timeout_s: float, poll_s: float = 0.02) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(poll_s)
+    return predicate()
+
+
+@pytest.fixture
+def until():
+    return wait_until
+
+
+NAN = math.nan
