@@ -94,7 +94,10 @@ def turn_by_turn(route: Route, straight_threshold_deg: float = 30.0) -> list[Cue
         raise InvalidCoordinateError(f"straight threshold must be in [0, 180) degrees, got {straight_threshold_deg}")
     cues: list[Cue] = []
     legs = [leg for leg in route.legs if _leg_bearings(leg) is not None]
-    if not legs:
+    if not legs:  # start and destination (almost) coincide
+        if route.legs:
+            leg = route.legs[-1]
+            cues.append(Cue(route.length_m, 0.0, "arrive", "", float(leg.latitudes_deg[-1]), float(leg.longitudes_deg[-1])))
         return cues
     first_bearing = _leg_bearings(legs[0])[0]
     compass = COMPASS[int(((first_bearing + 22.5) % 360.0) // 45.0)]
