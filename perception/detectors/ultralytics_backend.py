@@ -47,9 +47,15 @@ class UltralyticsDetector:
         if getattr(result, "masks", None) is not None:
             import cv2
 
-            raw = result.masks.data.cpu().numpy()  # (K, h, w) at the network's resolution
+            # masks.xy: one polygon per instance in the original image's pixels, so the
+            # network's letterbox padding is already undone (masks.data is not).
             h, w = frame_bgr.shape[:2]
-            masks = [cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0 for m in raw]
+            masks = []
+            for polygon in result.masks.xy:
+                canvas = np.zeros((h, w), dtype=np.uint8)
+                if len(polygon) >= 3:
+                    cv2.fillPoly(canvas, [np.round(polygon).astype(np.int32)], 1)
+                masks.append(canvas > 0)
         out = []
         for i, (box, score, cid) in enumerate(zip(xyxy, conf, cls)):
             name = str(names[int(cid)])
