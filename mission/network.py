@@ -16,7 +16,7 @@ import networkx as nx
 import numpy as np
 import shapely
 import shapely.ops
-from shapely.geometry import LineString, Point
+from shapely.geometry import Point
 
 from mission.errors import InvalidCoordinateError, MapLoadError
 from mission.geodesy import WGS84, LocalFrame, check_lat_lon

@@ -97,7 +97,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--map", type=Path, metavar="FILE", help="OSM XML file (.osm, .osm.gz, .osm.bz2); default: the embedded Aberdeen extract")
     source.add_argument("--place", metavar="NAME", help="download the walking network of a place (needs the internet)")
+    source.add_argument("--address", metavar="TEXT", help="download the walking network around an address (needs the internet), see --radius")
     source.add_argument("--bbox", type=parse_bbox, metavar="W,S,E,N", help="download the walking network in a bounding box (needs the internet)")
+    parser.add_argument("--radius", type=_positive, default=1000.0, metavar="M", help="download radius around --address (m)")
     parser.add_argument("--block", type=parse_closure, action="append", default=[], metavar="LAT,LON[,RADIUS_M]",
                         help=f"close every way within RADIUS_M (default {DEFAULT_CLOSURE_RADIUS_M:g} m) of a point and re-plan; repeatable")
     parser.add_argument("--replan-from", type=parse_lat_lon, metavar="LAT,LON", help="the VIP's position when the closures are seen (default: the start)")
@@ -140,6 +142,8 @@ def _load_graph(args: argparse.Namespace):
     options = {"cache_dir": args.cache_dir, "use_cache": not args.no_cache}
     if args.place:
         return download_walk_graph(place=args.place, **options), args.place
+    if args.address:
+        return download_walk_graph(address=args.address, radius_m=args.radius, **options), f"{args.radius:g} m around {args.address}"
     if args.bbox:
         return download_walk_graph(bbox=args.bbox, **options), "bbox " + ",".join(f"{v:g}" for v in args.bbox)
     graph = load_walk_graph(args.map, **options)
@@ -164,8 +168,8 @@ def _run(args: argparse.Namespace) -> int:
     if (args.start is None) != (args.destination is None):
         raise UserError("give both --from and --to (or neither, for the demo route)", EXIT_USAGE)
     demo = args.start is None
-    if demo and (args.map or args.place or args.bbox):
-        raise UserError("--from and --to are needed with --map, --place or --bbox (the demo route is on the embedded map)", EXIT_USAGE)
+    if demo and (args.map or args.place or args.address or args.bbox):
+        raise UserError("--from and --to are needed with --map, --place, --address or --bbox (the demo route is on the embedded map)", EXIT_USAGE)
     start = DEMO_START if demo else args.start
     destination = DEMO_DESTINATION if demo else args.destination
     graph, map_label = _load_graph(args)

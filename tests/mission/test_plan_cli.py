@@ -118,3 +118,12 @@ def test_console_script_prints_one_line_not_a_traceback(map_cache_dir):
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
     assert result.stderr.startswith("buddydrone plan: error:")
+
+
+def test_download_when_offline_exits_3(tmp_path, capsys, monkeypatch):
+    import osmnx as ox
+
+    monkeypatch.setattr(ox.settings, "nominatim_url", "http://127.0.0.1:9/")
+    monkeypatch.setattr(ox.settings, "overpass_url", "http://127.0.0.1:9/api")
+    code, err = _run_cli(["--place", "Old Aberdeen, Scotland", "--from", "57.16,-2.10", "--to", "57.165,-2.10", "--cache-dir", str(tmp_path)], capsys)
+    assert code == 3 and "offline" in err
