@@ -80,11 +80,7 @@ def bench_graph(name: str, graph: nx.MultiDiGraph, trials: int, seed: int) -> di
           f"(network arrays {build_s:.2f} s, search graph {planner_s:.2f} s, once per map)")
     rng = random.Random(seed)
     nodes = list(graph.nodes)
-    pairs = []
-    while len(pairs) < trials:
-        a, b = rng.sample(nodes, 2)
-        if nx.has_path(graph, a, b) if graph.number_of_nodes() < 5000 else True:
-            pairs.append((a, b))
+    pairs = [tuple(rng.sample(nodes, 2)) for _ in range(trials)]  # both graphs are one connected network
     results: dict[str, dict] = {}
     samples: dict[str, list[float]] = {"route dijkstra": [], "route astar": [], "route nx.shortest_path": []}
     for a, b in tqdm(pairs, desc=f"{name} route", leave=False):

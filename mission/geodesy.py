@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pyproj import Geod, Transformer
 
 from mission.errors import InvalidCoordinateError
@@ -43,14 +44,14 @@ def bearing_deg(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: flo
     return float(az) % 360.0
 
 
-def polyline_length_m(latitudes_deg: np.ndarray, longitudes_deg: np.ndarray) -> float:
+def polyline_length_m(latitudes_deg: ArrayLike, longitudes_deg: ArrayLike) -> float:
     """Geodesic length of a polyline, metres."""
     if len(latitudes_deg) < 2:
         return 0.0
     return float(WGS84.line_length(np.asarray(longitudes_deg), np.asarray(latitudes_deg)))
 
 
-def segment_lengths_m(latitudes_deg: np.ndarray, longitudes_deg: np.ndarray) -> np.ndarray:
+def segment_lengths_m(latitudes_deg: ArrayLike, longitudes_deg: ArrayLike) -> np.ndarray:
     """Geodesic length of each segment of a polyline, metres (one fewer than the points)."""
     lat = np.asarray(latitudes_deg, dtype=float)
     lon = np.asarray(longitudes_deg, dtype=float)
@@ -91,7 +92,7 @@ class LocalFrame:
         )
         object.__setattr__(self, "_transformer", Transformer.from_pipeline(pipeline))
 
-    def to_enu(self, latitude_deg, longitude_deg, altitude_m=None) -> np.ndarray:
+    def to_enu(self, latitude_deg: ArrayLike, longitude_deg: ArrayLike, altitude_m: ArrayLike | None = None) -> np.ndarray:
         """WGS84 -> local east/north/up, metres; array of shape (N, 3) (or (3,) for scalars)."""
         lat = np.asarray(latitude_deg, dtype=float)
         lon = np.asarray(longitude_deg, dtype=float)
@@ -99,12 +100,12 @@ class LocalFrame:
         east, north, up = self._transformer.transform(lon, lat, alt)
         return np.stack([np.asarray(east), np.asarray(north), np.asarray(up)], axis=-1)
 
-    def to_ned(self, latitude_deg, longitude_deg, altitude_m=None) -> np.ndarray:
+    def to_ned(self, latitude_deg: ArrayLike, longitude_deg: ArrayLike, altitude_m: ArrayLike | None = None) -> np.ndarray:
         """WGS84 -> local north/east/down, metres (the PX4 local frame)."""
         enu = self.to_enu(latitude_deg, longitude_deg, altitude_m)
         return np.stack([enu[..., 1], enu[..., 0], -enu[..., 2]], axis=-1)
 
-    def from_enu(self, east_m, north_m, up_m=0.0) -> np.ndarray:
+    def from_enu(self, east_m: ArrayLike, north_m: ArrayLike, up_m: ArrayLike = 0.0) -> np.ndarray:
         """Local east/north/up -> WGS84 latitude, longitude (degrees), altitude (m); shape (N, 3)."""
         east = np.asarray(east_m, dtype=float)
         north = np.asarray(north_m, dtype=float)
@@ -112,6 +113,6 @@ class LocalFrame:
         lon, lat, alt = self._transformer.transform(east, north, up, direction="INVERSE")
         return np.stack([np.asarray(lat), np.asarray(lon), np.asarray(alt)], axis=-1)
 
-    def from_ned(self, north_m, east_m, down_m=0.0) -> np.ndarray:
+    def from_ned(self, north_m: ArrayLike, east_m: ArrayLike, down_m: ArrayLike = 0.0) -> np.ndarray:
         """Local north/east/down -> WGS84 latitude, longitude (degrees), altitude (m)."""
         return self.from_enu(east_m, north_m, -np.asarray(down_m, dtype=float))

@@ -307,7 +307,14 @@ class RoutePlanner:
         if result is None:
             raise NoRouteError("no walkable route joins the start and the destination (closed ways or separate networks)")
 
-    def _search(self, graph: CsrSearchGraph, sources, targets, goal: tuple[float, float], algorithm: str) -> SearchResult | None:
+    def _search(
+        self,
+        graph: CsrSearchGraph,
+        sources: Sequence[tuple[int, float]],
+        targets: Sequence[tuple[int, float]],
+        goal: tuple[float, float],
+        algorithm: str,
+    ) -> SearchResult | None:
         if algorithm == "astar":
             return graph.astar(sources, targets, goal[0], goal[1])
         return graph.dijkstra(sources, targets)
