@@ -303,6 +303,10 @@ def _separate_vip(vip: Detection, obstacles: list[Detection]) -> tuple[Detection
             continue
         inter = max(0.0, min(x2, vx2) - max(x1, vx1)) * max(0.0, min(y2, vy2) - max(y1, vy1))
         overlap = inter / max(1e-6, (vx2 - vx1) * (vy2 - vy1))
+        if d.mask is not None and vip.mask is not None and d.mask.shape == vip.mask.shape:
+            # With masks, the VIP's person must own the vest's pixels: a passer-by
+            # in front of the VIP has a box around the vest but not its pixels.
+            overlap = min(overlap, float(d.mask[vip.mask].mean()) if vip.mask.any() else 0.0)
         if overlap > best_overlap:
             best, best_overlap = i, overlap
     if best is None or best_overlap < 0.5:

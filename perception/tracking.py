@@ -109,11 +109,14 @@ class VipTracker:
         self.vip_id: int | None = None
         self._missed = 0
         self._last: Detection | None = None
+        self._track_key: int = -1  # ByteTrack's own id of the VIP's current track
 
     def update(self, candidate: Detection | None, time_s: float | None = None) -> Detection | None:
         tracked = self._bt.update([candidate] if candidate is not None else [], time_s)
         if tracked:
             vip = tracked[0]
+            if vip.track_id is not None:
+                self._track_key = vip.track_id
             if vip.track_id is not None and self.vip_id is None:
                 self.vip_id = vip.track_id
             # Report one stable id: the first the VIP got.
@@ -125,9 +128,18 @@ class VipTracker:
         self._missed += 1
         if self._last is None or self._missed > self.coast_frames:
             return None
-        predicted = self._bt.predicted_boxes()
-        box = predicted.get(self._last.track_id if self._last.track_id is not None else -1, self._last.box)
-        return replace(self._last, box=box, score=0.0, mask=None)
+        # Coast: the last box, moved with the Kalman prediction's centre.  The
+        # predicted corners alone can cross over (a box shrinking under a
+        # partial occlusion extrapolates into a negative width), the centre cannot.
+        predicted = self._bt.predicted_boxes().get(self._track_key)
+        x1, y1, x2, y2 = self._last.box
+        if predicted is not None and all(np.isfinite(predicted)):
+            dx = 0.5 * (predicted[0] + predicted[2]) - 0.5 * (x1 + x2)
+            dy = 0.5 * (predicted[1] + predicted[3]) - 0.5 * (y1 + y2)
+            limit = max(x2 - x1, y2 - y1)
+            dx, dy = float(np.clip(dx, -limit, limit)), float(np.clip(dy, -limit, limit))
+            x1, y1, x2, y2 = x1 + dx, y1 + dy, x2 + dx, y2 + dy
+        return replace(self._last, box=(x1, y1, x2, y2), score=0.0, mask=None)
 
 
 class ApproachRateEstimator:

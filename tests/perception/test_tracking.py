@@ -88,3 +88,35 @@ def test_tracked_pipeline_reports_approach_rates_on_rendered_frames():
     assert near.detection.track_id is not None
     assert near.approach_rate_m_s == pytest.approx(1.0, abs=0.25)
     assert result.observation.vip.track_id is not None
+
+
+def test_vip_keeps_its_id_while_a_trolley_passes_in_front_of_the_camera():
+    from perception.detectors.vest import HazardVestDetector
+    from perception.pipeline import PerceptionPipeline, PipelineConfig
+    from sitl.camera import SyntheticCamera
+    from sitl.world import Box, Label, Material, SceneObject, scenario_clear_footpath
+
+    sc = scenario_clear_footpath(0.0)
+    camera = SyntheticCamera(sc.world)
+    pipeline = PerceptionPipeline(PipelineConfig(tracker="bytetrack"))
+    static = list(sc.world.objects)
+    hidden, ids, boxes = 0, set(), []
+    for k in range(24):
+        east = -2.4 + 0.2 * k  # a 2.4 m tall trolley crosses between drone and VIP
+        trolley = SceneObject(Label.BARRIER, [Box((-1.0, east - 0.5, -2.4), (-0.8, east + 0.5, 0.0), Material((90, 90, 120)))], "trolley")
+        sc.world.objects = static + [trolley]
+        frame = camera.render(sc.drone_position_ned_m, 0.0, (0.0, 0.0), 0.0, k / 15.0)
+        vest_seen = bool(HazardVestDetector().detect(frame.image_bgr))
+        vip = pipeline.process(frame).observation.vip
+        assert vip is not None, f"VIP lost at frame {k}"
+        if k >= 1:
+            ids.add(vip.track_id)
+        if not vest_seen:
+            hidden += 1
+            assert vip.score == 0.0
+            boxes.append(vip.box)
+    assert hidden >= 2  # the vest really was hidden for several frames
+    assert len(ids) == 1 and None not in ids
+    for x1, y1, x2, y2 in boxes:  # coasted boxes stay sane and near the VIP (image centre)
+        assert x2 > x1 and y2 > y1
+        assert abs(0.5 * (x1 + x2) - 320) < 60
