@@ -63,12 +63,21 @@ def test_embedded_map_keeps_only_walkable_bidirectional_ways(walk_graph):
     assert walk_graph.graph["attribution"] == "© OpenStreetMap contributors"
 
 
+def test_embedded_map_ships_with_its_odbl_notice():
+    notice = DEFAULT_MAP_PATH.parent / "OSM-NOTICE.md"
+    assert DEFAULT_MAP_PATH.is_file() and notice.is_file()
+    text = notice.read_text(encoding="utf-8")
+    assert "© OpenStreetMap contributors" in text and "ODbL" in text
+
+
 def test_buildings_never_become_edges(tmp_path):
     path = tmp_path / "mixed.osm"
     path.write_text(FOOTWAY_AND_BUILDING_OSM)
     graph = load_walk_graph(path, use_cache=False)
     assert {str(d.get("highway")) for *_, d in graph.edges(data=True)} == {"footway"}
-    assert set(graph.nodes) == {1, 3} or set(graph.nodes) <= {1, 2, 3}
+    assert set(graph.nodes) == {1, 3}  # node 2 is interstitial once the building ring is gone; 4 and 5 were never walkable
+    (edge,) = [d for u, v, d in graph.edges(data=True) if (u, v) == (1, 3)]
+    assert edge["name"] == "Test Walk" and edge["length"] == pytest.approx(111.3, abs=0.5)
 
 
 def test_second_load_comes_from_the_graphml_cache(tmp_path):
