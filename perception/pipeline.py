@@ -26,7 +26,6 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
@@ -56,11 +55,6 @@ class PipelineConfig:
     frame_rate_hz: float = 30.0
     walkable_classes: tuple[int, ...] = (1,)  # Cityscapes "sidewalk" for onnx-seg models
     planner: PlannerConfig = field(default_factory=PlannerConfig)
-
-    @classmethod
-    def for_real_images(cls, detector: str = "yolo-fastest-xl", depth: str = "ground-plane", **kw) -> "PipelineConfig":
-        """Defaults for photos and video: a real detector, no synthetic ground truth."""
-        return cls(detector=detector, vip=kw.pop("vip", "hazard-vest"), depth=depth, segmentation=kw.pop("segmentation", "none"), **kw)
 
 
 @dataclass
@@ -316,9 +310,3 @@ def _separate_vip(vip: Detection, obstacles: list[Detection]) -> tuple[Detection
         x1, y1, x2, y2 = person.box
         vip = replace(vip, box=(min(x1, vx1), min(y1, vy1), max(x2, vx2), max(y2, vy2)), mask=person.mask)
     return vip, [d for i, d in enumerate(obstacles) if i != best]
-
-
-def default_model_path(*parts: str) -> Path:
-    from perception.detectors.base import DATA_DIR
-
-    return DATA_DIR.joinpath(*parts)

@@ -65,6 +65,7 @@ def test_perceive_on_a_synthetic_scenario_tracks_and_decides(tmp_path):
         (["perceive", "synthetic:crowd", "--detector", "onnx:/nowhere/y8.onnx"], 3, "model file not found: /nowhere/y8.onnx"),
         (["perceive", "synthetic:crowd", "--detector", "magic"], 2, "unknown detector 'magic'"),
         (["perceive", "synthetic:crowd", "--height-m", "nan"], 2, "--height-m must be a finite number"),
+        (["perceive", "97"], 3, "cannot open camera 97"),
     ],
 )
 def test_bad_input_is_a_one_line_error(argv, code, needle, tmp_path, capsys):
