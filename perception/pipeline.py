@@ -11,7 +11,8 @@ detector       ``synthetic`` (ground truth of ``sitl.camera``), ``yolo-fastest``
                ``none``
 vip            ``hazard-vest`` (HSV, no weights), ``synthetic``, ``detector`` (a
                model that has a ``vip`` class), ``none``
-depth          ``ground-truth`` (synthetic), ``ground-plane``, ``pydnet``, ``midas:PATH``
+depth          ``ground-truth`` (synthetic), ``ground-plane``, ``pydnet``, ``midas:PATH`` (ONNX),
+               ``midas-hub:CLONE,WEIGHTS`` (torch hub from a local clone)
 segmentation   ``synthetic``, ``onnx-seg:PATH`` (semantic, walkable classes), ``none``
 tracker        ``bytetrack``, ``none``
 =============  =======================================================================
@@ -125,11 +126,18 @@ class PerceptionPipeline:
             from perception.depth.pydnet import PydnetDepth
 
             return PydnetDepth(name.split(":", 1)[1] if ":" in name else None, self.calibration)
+        if name.startswith("midas-hub:"):
+            from perception.depth.midas import MidasTorchHubDepth
+
+            repo, _, weights = name[len("midas-hub:"):].partition(",")
+            if not weights:
+                raise PipelineConfigError("midas-hub needs the clone and the weights: --depth midas-hub:CLONE_DIR,WEIGHTS.pt")
+            return MidasTorchHubDepth(repo, weights, calibration=self.calibration)
         if name.startswith("midas:"):
             from perception.depth.midas import MidasOnnxDepth
 
             return MidasOnnxDepth(name[6:], self.calibration)
-        raise PipelineConfigError(f"unknown depth backend {name!r}; choose ground-truth, ground-plane, pydnet or midas:PATH")
+        raise PipelineConfigError(f"unknown depth backend {name!r}; choose ground-truth, ground-plane, pydnet, midas:PATH or midas-hub:CLONE,WEIGHTS")
 
     def _make_segmenter(self, name: str):
         if name in ("synthetic", "none"):

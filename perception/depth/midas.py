@@ -51,3 +51,46 @@ class MidasOnnxDepth:
         if self.calibration is None:
             raise ValueError("MiDaS gives relative inverse depth; metres need a calibration (buddydrone calibrate-depth)")
         return self.calibration.to_metres(self.relative(frame_bgr))
+
+
+class MidasTorchHubDepth:
+    """MiDaS through ``torch.hub`` from a local clone of isl-org/MiDaS and a local weights file.
+
+    ``pretrained=False`` and an explicit ``load_state_dict`` keep torch hub
+    from downloading anything: the clone and the ``.pt`` file must already be
+    on disk.  Needs torch (``pip install torch==2.13.0``) and the clone's
+    own requirements (timm for the larger models).
+    """
+
+    name = "midas-hub"
+
+    def __init__(self, repo_dir: Path | str, weights_path: Path | str, model_type: str = "MiDaS_small",
+                 calibration: DepthCalibration | None = None) -> None:
+        repo = Path(repo_dir).expanduser()
+        require_file(repo / "hubconf.py", "clone https://github.com/isl-org/MiDaS and pass --depth midas-hub:CLONE,WEIGHTS")
+        weights = require_file(weights_path, HOW_TO_GET)
+        try:
+            import torch
+        except ImportError as exc:
+            raise ImportError("MiDaS through torch hub needs torch: pip install torch==2.13.0") from exc
+        self._torch = torch
+        self.model = torch.hub.load(str(repo), model_type, source="local", pretrained=False)
+        self.model.load_state_dict(torch.load(str(weights), map_location="cpu"))
+        self.model.eval()
+        transforms = torch.hub.load(str(repo), "transforms", source="local")
+        self.transform = transforms.small_transform if model_type == "MiDaS_small" else transforms.dpt_transform
+        self.calibration = calibration
+
+    def relative(self, frame_bgr: np.ndarray) -> np.ndarray:
+        rgb = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2RGB)
+        with self._torch.no_grad():
+            prediction = self.model(self.transform(rgb))
+            prediction = self._torch.nn.functional.interpolate(
+                prediction.unsqueeze(1), size=rgb.shape[:2], mode="bicubic", align_corners=False
+            ).squeeze()
+        return prediction.cpu().numpy().astype(np.float32)
+
+    def depth(self, frame_bgr: np.ndarray) -> np.ndarray:
+        if self.calibration is None:
+            raise ValueError("MiDaS gives relative inverse depth; metres need a calibration (buddydrone calibrate-depth)")
+        return self.calibration.to_metres(self.relative(frame_bgr))

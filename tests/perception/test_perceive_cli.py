@@ -66,6 +66,8 @@ def test_perceive_on_a_synthetic_scenario_tracks_and_decides(tmp_path):
         (["perceive", "synthetic:crowd", "--detector", "magic"], 2, "unknown detector 'magic'"),
         (["perceive", "synthetic:crowd", "--height-m", "nan"], 2, "--height-m must be a finite number"),
         (["perceive", "97"], 3, "cannot open camera 97"),
+        (["perceive", "synthetic:crowd", "--depth", "midas-hub:/no/clone,/no/w.pt"], 3, "model file not found: /no/clone/hubconf.py"),
+        (["perceive", "synthetic:crowd", "--depth", "pydnet", "--depth-calibration", "/no/calib.json"], 2, "calibration file not found: /no/calib.json"),
     ],
 )
 def test_bad_input_is_a_one_line_error(argv, code, needle, tmp_path, capsys):
