@@ -5,6 +5,7 @@ from __future__ import annotations
 import bz2
 import gzip
 import time
+from pathlib import Path
 
 import osmnx as ox
 import pytest
@@ -12,7 +13,7 @@ import pytest
 from mission.errors import InvalidCoordinateError, MapLoadError
 from mission.osm_map import DEFAULT_MAP_PATH, download_walk_graph, is_walkable, load_walk_graph
 
-SHARED_OSM = "/work/shared/data/osm"
+SHARED_OSM = Path("/work/shared/data/osm")  # the project's data snapshot; the shipped map alone is enough for CI
 
 BUILDING_ONLY_OSM = """<?xml version='1.0' encoding='UTF-8'?>
 <osm version="0.6">
@@ -81,8 +82,8 @@ def test_buildings_never_become_edges(tmp_path):
 
 
 def test_second_load_comes_from_the_graphml_cache(tmp_path):
-    source = tmp_path / "oakland.osm.bz2"
-    source.write_bytes(open(f"{SHARED_OSM}/west-oakland.osm.bz2", "rb").read())
+    source = tmp_path / "aberdeen.osm.gz"
+    source.write_bytes(DEFAULT_MAP_PATH.read_bytes())
     cache = tmp_path / "cache"
     first = load_walk_graph(source, cache_dir=cache)
     cached_files = list(cache.glob("*.graphml"))
@@ -95,8 +96,8 @@ def test_second_load_comes_from_the_graphml_cache(tmp_path):
 
 
 def test_corrupt_cache_is_rebuilt_not_fatal(tmp_path):
-    source = tmp_path / "oakland.osm.bz2"
-    source.write_bytes(open(f"{SHARED_OSM}/west-oakland.osm.bz2", "rb").read())
+    source = tmp_path / "aberdeen.osm.gz"
+    source.write_bytes(DEFAULT_MAP_PATH.read_bytes())
     cache = tmp_path / "cache"
     load_walk_graph(source, cache_dir=cache)
     (cache_file,) = cache.glob("*.graphml")
@@ -105,10 +106,12 @@ def test_corrupt_cache_is_rebuilt_not_fatal(tmp_path):
     assert graph.number_of_edges() > 0
 
 
-def test_all_shared_extracts_load(tmp_path):
-    for name in ("jku-linz-campus.osm", "west-oakland.osm.bz2"):
-        graph = load_walk_graph(f"{SHARED_OSM}/{name}", cache_dir=tmp_path)
-        assert graph.number_of_edges() > 50
+@pytest.mark.parametrize("name", ["jku-linz-campus.osm", "west-oakland.osm.bz2"])
+def test_other_real_extracts_load(tmp_path, name):
+    if not (SHARED_OSM / name).is_file():
+        pytest.skip(f"{name} is not in this checkout's data snapshot")
+    graph = load_walk_graph(SHARED_OSM / name, cache_dir=tmp_path)
+    assert graph.number_of_edges() > 50
 
 
 def test_missing_map_file_is_a_map_load_error(tmp_path):
