@@ -290,9 +290,9 @@ def self_calibrated_depth(relative: np.ndarray, ground_depth_m: np.ndarray, inve
 def _separate_vip(vip: Detection, obstacles: list[Detection]) -> tuple[Detection, list[Detection]]:
     """Take the detector's 'person' that is the VIP (it contains the vest) out of the obstacles.
 
-    If that person came with an instance mask (a ``-seg`` model), the VIP
-    gets it, and the union of both boxes: the paper's VIP mask from instance
-    segmentation.
+    The VIP then takes that person's box (head to feet, widened to the
+    vest), and, if it came with an instance mask (a ``-seg`` model), its
+    mask: the paper's VIP mask from instance segmentation.
     """
     vx1, vy1, vx2, vy2 = vip.box
     vcx, vcy = 0.5 * (vx1 + vx2), 0.5 * (vy1 + vy2)
@@ -314,7 +314,7 @@ def _separate_vip(vip: Detection, obstacles: list[Detection]) -> tuple[Detection
     if best is None or best_overlap < 0.5:
         return vip, obstacles
     person = obstacles[best]
-    if person.mask is not None:
-        x1, y1, x2, y2 = person.box
-        vip = replace(vip, box=(min(x1, vx1), min(y1, vy1), max(x2, vx2), max(y2, vy2)), mask=person.mask)
+    # The detector's person box is a better head-to-feet box than the one grown from the vest.
+    x1, y1, x2, y2 = person.box
+    vip = replace(vip, box=(min(x1, vx1), y1, max(x2, vx2), y2), mask=person.mask if person.mask is not None else vip.mask)
     return vip, [d for i, d in enumerate(obstacles) if i != best]

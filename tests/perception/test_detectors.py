@@ -118,3 +118,21 @@ def test_ultralytics_backend_runs_a_local_model_when_installed(tmp_path):
 
     with pytest.raises(ModelFileMissing):
         UltralyticsDetector(tmp_path / "yolov8n.pt")
+
+
+def test_real_photo_with_a_hi_vis_jacket_the_wearer_becomes_the_vip(shared_data):
+    import cv2
+
+    from perception.pipeline import PerceptionPipeline, PipelineConfig
+
+    image = cv2.imread(str(shared_data / "images" / "busstop.jpg"))
+    config = PipelineConfig(detector="yolo-fastest-xl", depth="ground-plane", segmentation="none", tracker="none")
+    result = PerceptionPipeline(config).process(image)
+    vip = result.observation.vip
+    assert vip is not None
+    x1, y1, x2, y2 = vip.box
+    assert x1 < 200 < 250 < x2 and y2 - y1 > 150  # the whole person, from the detector's box
+    for d in result.observation.obstacles:  # the wearer is no longer an obstacle
+        inter = max(0, min(x2, d.box[2]) - max(x1, d.box[0])) * max(0, min(y2, d.box[3]) - max(y1, d.box[1]))
+        assert inter < 0.5 * (x2 - x1) * (y2 - y1)
+    assert sum(d.kind == "person" for d in result.observation.obstacles) >= 5

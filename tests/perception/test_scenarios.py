@@ -123,3 +123,9 @@ def test_detector_person_containing_the_vest_is_the_vip_not_an_obstacle():
     vip, obstacles = _separate_vip(vest, [person, other])
     assert obstacles == [other]
     assert vip.box == (95, 80, 150, 230) and vip.mask is mask
+    # Without a mask the person's box is still taken; a person beside the vest is not the VIP.
+    plain = Detection("person", (90, 70, 150, 240), 0.8, "person")
+    vip, obstacles = _separate_vip(vest, [plain, other])
+    assert obstacles == [other] and vip.box == (90, 70, 150, 240)
+    vip, obstacles = _separate_vip(vest, [other])
+    assert obstacles == [other] and vip.box == vest.box
