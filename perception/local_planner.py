@@ -26,7 +26,7 @@ metres.  Everything here is a pure function of its inputs except
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -357,6 +357,7 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
     """Algorithm 1 (with 2 and 3) on one observation; no memory across frames."""
     cam = obs.camera
     reasons: list[str] = []
+    obs = _without_garbage(obs, reasons)
     vip = vip_reference(obs)
     if not vip.visible:
         reasons.append("VIP not detected: distances measured from the image's bottom centre")
@@ -420,6 +421,21 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
         vip_visible=vip.visible,
         time_s=obs.time_s,
     )
+
+
+def _box_ok(det: Detection) -> bool:
+    x1, y1, x2, y2 = det.box
+    return all(math.isfinite(v) for v in det.box) and x2 > x1 and y2 > y1
+
+
+def _without_garbage(obs: Observation, reasons: list[str]) -> Observation:
+    """Drop detections whose boxes are non-finite or empty (a broken backend must not crash the cue)."""
+    good = [d for d in obs.obstacles if _box_ok(d)]
+    vip = obs.vip if obs.vip is None or _box_ok(obs.vip) else None
+    if len(good) != len(obs.obstacles) or vip is not obs.vip:
+        reasons.append(f"ignored {len(obs.obstacles) - len(good) + (vip is not obs.vip)} detection(s) with invalid boxes")
+        obs = replace(obs, obstacles=good, vip=vip)
+    return obs
 
 
 def _bearing_rad(cam: CameraModel, target_px: tuple[float, float], vip: VipReference, config: PlannerConfig) -> float:

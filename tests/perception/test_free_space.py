@@ -86,3 +86,17 @@ def test_an_obstacle_wall_across_every_partition_requests_reroute():
     obs.depth_m = None  # ground-plane geometry places the box by its bottom edge
     d = obstacle_avoidance(obs, PlannerConfig())
     assert d.reroute and d.heading is None
+
+
+def test_garbage_boxes_are_ignored_with_a_reason_and_the_heading_stays_finite():
+    import math
+
+    bad = [Detection("car", (float("nan"), 10, 50, 60)), Detection("person", (100, 100, 90, 200)),
+           Detection("car", (0, 0, float("inf"), 10))]
+    obs = _observation(bad)
+    obs.vip = Detection("vip", (300, 200, float("nan"), 400))
+    obs.depth_m[:10] = np.nan  # holes in the depth map too
+    d = obstacle_avoidance(obs)
+    assert d.heading is not None and math.isfinite(d.heading.angle_rad)
+    assert d.obstacles == [] and not d.vip_visible
+    assert any("invalid boxes" in r for r in d.reasons)
