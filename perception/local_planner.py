@@ -371,7 +371,7 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
     free = free_space_widths(intervals, bounds, cam.fx, default_depth)
 
     if obs.depth_m is not None:
-        rows_until = int(obs.vip.box[3]) if obs.vip is not None else None
+        rows_until = int(min(max(obs.vip.box[3], 1), cam.height_px)) if obs.vip is not None else None
         depth = exclude_vip_pixels(obs.depth_m[: rows_until or None], obs.vip)
         h_mean = partition_mean_depth(depth, bounds, None, config.depth_clip_m, config.depth_stride_px)
     else:

@@ -97,37 +97,39 @@ def run(args: argparse.Namespace) -> int:
     writer = None
     counts = {"frames": 0, "left": 0, "straight": 0, "right": 0, "reroute": 0, "other": 0}
     position = np.array([0.0, 0.0, -args.height_m])
-    with (out / "decisions.jsonl").open("w") as log, tqdm(total=total, unit="frame", disable=args.no_progress, desc="perceive") as bar:
-        for index, (name, frame) in enumerate(frames):
-            try:
-                result = pipeline.process(frame) if synthetic else pipeline.process(frame, position, 0.0)
-            except PipelineConfigError as exc:
-                raise UserError(str(exc)) from None
-            decision = result.decision
-            image = annotate(result.observation, decision)
-            if kind == "images":
-                cv2.imwrite(str(out / f"{Path(name).stem}_annotated.png"), image)
-            else:
-                if writer is None:
-                    writer = cv2.VideoWriter(str(out / "annotated.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), native_fps or fps,
-                                             (image.shape[1], image.shape[0]))
-                writer.write(image)
-            obs = result.observation
-            record = {
-                "frame": index,
-                "source": name,
-                "detections": [d.to_json() for d in obs.obstacles],
-                "vip": None if obs.vip is None else obs.vip.to_json(),
-                "decision": decision.to_json(),
-                "timings_ms": {k: round(v * 1e3, 2) for k, v in result.timings_s.items()},
-            }
-            log.write(json.dumps(record) + "\n")
-            counts["frames"] += 1
-            key = "reroute" if decision.reroute else (decision.heading.name if decision.heading and decision.heading.name in counts else "other")
-            counts[key] += 1
-            bar.update(1)
-    if writer is not None:
-        writer.release()
+    try:
+        with (out / "decisions.jsonl").open("w") as log, tqdm(total=total, unit="frame", disable=args.no_progress, desc="perceive") as bar:
+            for index, (name, frame) in enumerate(frames):
+                try:
+                    result = pipeline.process(frame) if synthetic else pipeline.process(frame, position, 0.0)
+                except PipelineConfigError as exc:
+                    raise UserError(str(exc)) from None
+                decision = result.decision
+                image = annotate(result.observation, decision)
+                if kind == "images":
+                    cv2.imwrite(str(out / f"{Path(name).stem}_annotated.png"), image)
+                else:
+                    if writer is None:
+                        writer = cv2.VideoWriter(str(out / "annotated.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), native_fps or fps,
+                                                 (image.shape[1], image.shape[0]))
+                    writer.write(image)
+                obs = result.observation
+                record = {
+                    "frame": index,
+                    "source": name,
+                    "detections": [d.to_json() for d in obs.obstacles],
+                    "vip": None if obs.vip is None else obs.vip.to_json(),
+                    "decision": decision.to_json(),
+                    "timings_ms": {k: round(v * 1e3, 2) for k, v in result.timings_s.items()},
+                }
+                log.write(json.dumps(record) + "\n")
+                counts["frames"] += 1
+                key = "reroute" if decision.reroute else (decision.heading.name if decision.heading and decision.heading.name in counts else "other")
+                counts[key] += 1
+                bar.update(1)
+    finally:
+        if writer is not None:
+            writer.release()  # also on Ctrl-C, so the video of a camera run stays playable
     if counts["frames"] == 0:
         raise UserError(f"no frame could be read from {args.source}", 3)
     summary = ", ".join(f"{k} {v}" for k, v in counts.items() if v or k == "frames")
