@@ -1,7 +1,8 @@
 """Model-predictive follower: a QP over ~2 s, built once with CasADi, solved by OSQP.
 
-Why a QP (and not an NLP through IPOPT): with the drone as a double
-integrator, the VIP predicted at constant velocity and the (d, h') band as
+Why a QP (and not an NLP through IPOPT): with the drone as a triple
+integrator (jerk input, so the plan is already jerk-limited and Ruckig
+downstream only has to follow it), the VIP predicted at constant velocity and the (d, h') band as
 half-planes (``controllers.geometry``), every constraint is linear and the
 cost quadratic, except the keep-out circles.  Those are non-convex; they are
 **linearised about the previous solution** as half-planes (the tangent plane
@@ -13,16 +14,16 @@ solves in about a millisecond (px4-facts: OSQP median 1.4 ms at N = 20; IPOPT
 13 ms), which leaves room for 10-20 Hz.
 
 Structure (built once in :meth:`MpcFollower.__init__`): decision vector
-``z = [x_1..x_N, u_0..u_{N-1}, slacks]`` with ``x = (p_ned, v_ned, yaw,
-yaw_rate)`` and ``u = (a_ned, yaw_acc)``; the parameters (current state,
+``z = [x_1..x_N, u_0..u_{N-1}, slacks]`` with ``x = (p_ned, v_ned, a_ned,
+yaw, yaw_rate)`` and ``u = (jerk_ned, yaw_acc)``; the parameters (current state,
 previous input, VIP position/velocity, reference heading, target (d, h'),
 band rows, keep-out normals, yaw references) enter the QP matrices through
 CasADi functions evaluated per solve.  A control step allocates no solver.
 
 Soft constraints (slack, exact L1 + L2 penalty, reported): the band, the
-lateral offset, the velocity and yaw-rate limits and the keep-out circles.
-Input (acceleration) limits are hard.  Therefore ``u = 0`` with large slacks
-is always feasible: the QP cannot be infeasible, only unsolved (iteration
+lateral offset, the velocity, acceleration and yaw-rate limits and the
+keep-out circles.  Input (jerk, yaw acceleration) limits are hard, per axis
+like Ruckig's.  Therefore ``u = 0`` with large slacks is always feasible: the QP cannot be infeasible, only unsolved (iteration
 limit, numerical trouble), and then the follower gets a fallback (the previous
 plan shifted, or a brake-and-hold), flagged in :class:`MpcResult`.
 """
@@ -66,20 +67,25 @@ class MpcConfig:
     max_speed_xy_m_s: float = 4.0
     max_speed_up_m_s: float = 1.5
     max_speed_down_m_s: float = 1.0
-    max_accel_xy_m_s2: float = 2.0
+    max_accel_xy_m_s2: float = 2.0  # per horizontal axis (box, as Ruckig)
     max_accel_z_m_s2: float = 1.5
+    max_jerk_xy_m_s3: float = 1.3  # per horizontal axis
+    max_jerk_z_m_s3: float = 1.3
     max_yaw_rate_rad_s: float = math.radians(45.0)
     max_yaw_accel_rad_s2: float = math.radians(60.0)
     max_lateral_offset_m: float = 1.5
-    vip_keep_out_radius_m: float = 1.5
+    vip_keep_out_radius_m: float = 2.0
     max_obstacles: int = 4
     weight_position_xy: float = 1.0
-    weight_position_z: float = 2.0
+    weight_position_z: float = 6.0
     weight_terminal: float = 5.0
+    weight_terminal_velocity: float = 4.0
+    weight_terminal_accel: float = 4.0
+    weight_terminal_yaw_rate: float = 20.0
     weight_velocity_match: float = 0.6
-    weight_accel: float = 0.2
-    weight_jerk: float = 4.0
-    weight_yaw: float = 2.0
+    weight_accel: float = 0.3
+    weight_jerk: float = 0.5
+    weight_yaw: float = 10.0
     weight_yaw_rate: float = 0.1
     weight_yaw_accel: float = 0.2
     weight_slack_l1: float = 200.0
@@ -107,6 +113,7 @@ class MpcProblemInput:
     time_s: float
     position_ned_m: np.ndarray
     velocity_ned_m_s: np.ndarray
+    acceleration_ned_m_s2: np.ndarray
     yaw_rad: float
     yaw_rate_rad_s: float
     vip_position_ned_m: np.ndarray
@@ -134,7 +141,8 @@ class MpcResult:
     time_s: float
     positions_ned_m: np.ndarray  # (N+1, 3), row 0 = current
     velocities_ned_m_s: np.ndarray  # (N+1, 3)
-    accelerations_ned_m_s2: np.ndarray  # (N, 3)
+    accelerations_ned_m_s2: np.ndarray  # (N+1, 3)
+    jerks_ned_m_s3: np.ndarray  # (N, 3), piecewise constant over each step
     yaw_rad: np.ndarray  # (N+1,)
     yaw_rate_rad_s: np.ndarray  # (N+1,)
     max_slack: dict[str, float]
@@ -147,19 +155,21 @@ class MpcResult:
 
     def state_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
         """Planned (position, velocity, acceleration, yaw, yaw_rate) at absolute time t_s
-        (piecewise-constant acceleration, exact within a step)."""
-        n = len(self.accelerations_ned_m_s2)
+        (piecewise-constant jerk, exact within a step)."""
+        n = len(self.jerks_ned_m_s3)
         dt = self._step_s
         tau = float(np.clip(t_s - self.time_s, 0.0, n * dt))
         k = min(int(tau / dt), n - 1)
         s = tau - k * dt
-        a = self.accelerations_ned_m_s2[k]
-        p = self.positions_ned_m[k] + self.velocities_ned_m_s[k] * s + 0.5 * a * s * s
-        v = self.velocities_ned_m_s[k] + a * s
+        j = self.jerks_ned_m_s3[k]
+        a0, v0 = self.accelerations_ned_m_s2[k], self.velocities_ned_m_s[k]
+        p = self.positions_ned_m[k] + v0 * s + a0 * s * s / 2 + j * s**3 / 6
+        v = v0 + a0 * s + j * s * s / 2
+        a = a0 + j * s
         yaw_acc = (self.yaw_rate_rad_s[k + 1] - self.yaw_rate_rad_s[k]) / dt
         yaw = self.yaw_rad[k] + self.yaw_rate_rad_s[k] * s + 0.5 * yaw_acc * s * s
         yaw_rate = self.yaw_rate_rad_s[k] + yaw_acc * s
-        return p, v, a.copy(), float(yaw), float(yaw_rate)
+        return p, v, a, float(yaw), float(yaw_rate)
 
     _step_s: float = 0.1
 
@@ -178,7 +188,7 @@ class MpcFollower:
             raise ValueError("need horizon_steps >= 2 and step_s > 0")
         n, m_obs = cfg.horizon_steps, cfg.max_obstacles
         dt = cfg.step_s
-        nx, nu = 8, 4
+        nx, nu = 11, 4
         self._nx, self._nu, self._n = nx, nu, n
 
         # --- parameters -----------------------------------------------------------
@@ -207,9 +217,12 @@ class MpcFollower:
         s_band = ca.SX.sym("s_band", n)
         s_lat = ca.SX.sym("s_lat", n)
         s_vel = ca.SX.sym("s_vel", n)
+        s_acc = ca.SX.sym("s_acc", n)
+        s_yaw = ca.SX.sym("s_yaw", n)
         s_circ = ca.SX.sym("s_circ", n * n_circ)
-        slack_groups = {"band_m": s_band, "lateral_m": s_lat, "speed_m_s": s_vel, "keep_out_m": s_circ}
-        z = ca.vertcat(ca.vec(xs), ca.vec(us), s_band, s_lat, s_vel, s_circ)
+        slack_groups = {"band_m": s_band, "lateral_m": s_lat, "speed_m_s": s_vel, "accel_m_s2": s_acc,
+                        "yaw_rate_rad_s": s_yaw, "keep_out_m": s_circ}
+        z = ca.vertcat(ca.vec(xs), ca.vec(us), s_band, s_lat, s_vel, s_acc, s_yaw, s_circ)
         self._nz = int(z.numel())
         self._slack_slices: dict[str, slice] = {}
         offset = nx * n + nu * n
@@ -217,11 +230,12 @@ class MpcFollower:
             self._slack_slices[name] = slice(offset, offset + int(sym.numel()))
             offset += int(sym.numel())
 
-        # --- dynamics (exact ZOH of a double integrator) ----------------------------------
+        # --- dynamics (exact ZOH: triple integrator in xyz, double in yaw) ------------------
         def f(x: ca.SX, u: ca.SX) -> ca.SX:
-            p, v, yaw, yr = x[0:3], x[3:6], x[6], x[7]
-            a, ya = u[0:3], u[3]
-            return ca.vertcat(p + v * dt + 0.5 * a * dt * dt, v + a * dt, yaw + yr * dt + 0.5 * ya * dt * dt, yr + ya * dt)
+            p, v, a, yaw, yr = x[0:3], x[3:6], x[6:9], x[9], x[10]
+            j, ya = u[0:3], u[3]
+            return ca.vertcat(p + v * dt + a * dt**2 / 2 + j * dt**3 / 6, v + a * dt + j * dt**2 / 2, a + j * dt,
+                              yaw + yr * dt + 0.5 * ya * dt * dt, yr + ya * dt)
 
         g_eq, g_ineq, lb_ineq, ub_ineq = [], [], [], []
         cost = 0
@@ -247,9 +261,13 @@ class MpcFollower:
             w_end = cfg.weight_terminal if k == n - 1 else 1.0
             cost += w_end * (cfg.weight_position_xy * ca.sumsqr(pk[0:2] - ref_xy) + cfg.weight_position_z * (pk[2] - ref_z) ** 2)
             cost += cfg.weight_velocity_match * ca.sumsqr(vk - vip_v)
-            cost += cfg.weight_accel * ca.sumsqr(uk[0:3]) + cfg.weight_jerk * ca.sumsqr(uk[0:3] - u_last[0:3])
-            cost += cfg.weight_yaw * (xk[6] - yaw_ref[k]) ** 2 + cfg.weight_yaw_rate * xk[7] ** 2
-            cost += cfg.weight_yaw_accel * uk[3] ** 2 + cfg.weight_jerk * 0.1 * (uk[3] - u_last[3]) ** 2
+            ak = xk[6:9]
+            if k == n - 1:  # end the plan settled: moving with the VIP, not accelerating
+                cost += cfg.weight_terminal_velocity * ca.sumsqr(vk - vip_v) + cfg.weight_terminal_accel * ca.sumsqr(ak)
+                cost += cfg.weight_terminal_yaw_rate * xk[10] ** 2 + cfg.weight_terminal * cfg.weight_yaw * (xk[9] - yaw_ref[k]) ** 2
+            cost += cfg.weight_accel * ca.sumsqr(ak) + cfg.weight_jerk * ca.sumsqr(uk[0:3])
+            cost += cfg.weight_yaw * (xk[9] - yaw_ref[k]) ** 2 + cfg.weight_yaw_rate * xk[10] ** 2
+            cost += cfg.weight_yaw_accel * (uk[3] ** 2 + (uk[3] - u_last[3]) ** 2)
             # band rows: A [d, h'] <= b + s |a_i|
             for i in range(BAND_ROWS):
                 row_norm = ca.sqrt(band_a[i, 0] ** 2 + band_a[i, 1] ** 2 + 1e-12)
@@ -268,17 +286,18 @@ class MpcFollower:
             g_ineq += [vk[2] - s_vel[k], vk[2] + s_vel[k]]
             lb_ineq += [-inf, -cfg.max_speed_up_m_s]
             ub_ineq += [cfg.max_speed_down_m_s, inf]
-            g_ineq += [xk[7] - s_vel[k], xk[7] + s_vel[k]]
+            g_ineq += [xk[10] - s_yaw[k], xk[10] + s_yaw[k]]
             lb_ineq += [-inf, -cfg.max_yaw_rate_rad_s]
             ub_ineq += [cfg.max_yaw_rate_rad_s, inf]
-            # acceleration polygon and boxes (hard)
-            for c in poly:
-                g_ineq.append(c[0] * uk[0] + c[1] * uk[1])
-                lb_ineq.append(-inf)
-                ub_ineq.append(cfg.max_accel_xy_m_s2 * poly_scale)
-            g_ineq += [uk[2], uk[3]]
-            lb_ineq += [-cfg.max_accel_z_m_s2, -cfg.max_yaw_accel_rad_s2]
-            ub_ineq += [cfg.max_accel_z_m_s2, cfg.max_yaw_accel_rad_s2]
+            # acceleration boxes (soft: the stream's current acceleration may sit on the limit)
+            for axis, a_lim in ((0, cfg.max_accel_xy_m_s2), (1, cfg.max_accel_xy_m_s2), (2, cfg.max_accel_z_m_s2)):
+                g_ineq += [ak[axis] - s_acc[k], ak[axis] + s_acc[k]]
+                lb_ineq += [-inf, -a_lim]
+                ub_ineq += [a_lim, inf]
+            # jerk and yaw-acceleration boxes (hard)
+            g_ineq += [uk[0], uk[1], uk[2], uk[3]]
+            lb_ineq += [-cfg.max_jerk_xy_m_s3, -cfg.max_jerk_xy_m_s3, -cfg.max_jerk_z_m_s3, -cfg.max_yaw_accel_rad_s2]
+            ub_ineq += [cfg.max_jerk_xy_m_s3, cfg.max_jerk_xy_m_s3, cfg.max_jerk_z_m_s3, cfg.max_yaw_accel_rad_s2]
             # keep-out circles, linearised: n . p >= n . c + r - s
             for j in range(n_circ):
                 idx = k * n_circ + j
@@ -286,7 +305,7 @@ class MpcFollower:
                 lb_ineq.append(0)
                 ub_ineq.append(inf)
             x_prev, u_last = xk, uk
-        all_slack = ca.vertcat(s_band, s_lat, s_vel, s_circ)
+        all_slack = ca.vertcat(s_band, s_lat, s_vel, s_acc, s_yaw, s_circ)
         cost += cfg.weight_slack_l1 * ca.sum1(all_slack) + cfg.weight_slack_l2 * ca.sumsqr(all_slack)
         # slacks >= 0
         g_ineq.append(all_slack)
@@ -355,7 +374,8 @@ class MpcFollower:
         """One MPC step.  Never returns a non-finite plan; see :class:`MpcResult`."""
         cfg, n = self.config, self._n
         t_start = time.perf_counter()
-        state_ok = self._finite(inp.position_ned_m, inp.velocity_ned_m_s, inp.yaw_rad, inp.yaw_rate_rad_s)
+        state_ok = self._finite(inp.position_ned_m, inp.velocity_ned_m_s, inp.acceleration_ned_m_s2, inp.yaw_rad,
+                                inp.yaw_rate_rad_s, inp.time_s)
         vip_ok = self._finite(inp.vip_position_ned_m, inp.vip_velocity_ned_m_s, inp.vip_heading_rad, inp.vip_height_m,
                               inp.target_distance_m, inp.target_height_above_head_m, inp.lateral_offset_m)
         if not state_ok:
@@ -365,7 +385,8 @@ class MpcFollower:
         if not vip_ok:
             return self._brake(inp, "invalid_input", "non-finite VIP estimate or target: brake and hold", t_start)
 
-        x0 = np.concatenate([inp.position_ned_m, inp.velocity_ned_m_s, [inp.yaw_rad, inp.yaw_rate_rad_s]]).astype(float)
+        x0 = np.concatenate([inp.position_ned_m, inp.velocity_ned_m_s, inp.acceleration_ned_m_s2,
+                             [inp.yaw_rad, inp.yaw_rate_rad_s]]).astype(float)
         vip_p = np.asarray(inp.vip_position_ned_m, dtype=float)
         vip_v = np.asarray(inp.vip_velocity_ned_m_s, dtype=float)
         head = np.array([math.cos(inp.vip_heading_rad), math.sin(inp.vip_heading_rad)])
@@ -447,8 +468,8 @@ class MpcFollower:
         self._u_prev = us[0].copy()
         result = MpcResult(
             status="solved" if ok else "solved_inaccurate", time_s=inp.time_s,
-            positions_ned_m=xs[:, 0:3], velocities_ned_m_s=xs[:, 3:6], accelerations_ned_m_s2=us[:, 0:3],
-            yaw_rad=xs[:, 6], yaw_rate_rad_s=xs[:, 7], max_slack=max_slack,
+            positions_ned_m=xs[:, 0:3], velocities_ned_m_s=xs[:, 3:6], accelerations_ned_m_s2=xs[:, 6:9],
+            jerks_ned_m_s3=us[:, 0:3], yaw_rad=xs[:, 9], yaw_rate_rad_s=xs[:, 10], max_slack=max_slack,
             solve_time_s=time.perf_counter() - t_start, message=status_text,
         )
         result._step_s = dt
@@ -489,37 +510,44 @@ class MpcFollower:
             accs.append(a)
             yaws.append(y)
             yrs.append(yr)
-        r = MpcResult("fallback_previous_plan", t0_s, np.array(ps), np.array(vs), np.array(accs[:-1]),
+        accs_a = np.array(accs)
+        jerks = np.diff(accs_a, axis=0) / dt
+        r = MpcResult("fallback_previous_plan", t0_s, np.array(ps), np.array(vs), accs_a, jerks,
                       np.array(yaws), np.array(yrs), dict(plan.max_slack), 0.0)
         r._step_s = dt
         return r
 
     def _brake(self, inp: MpcProblemInput, status: str, why: str, t_start: float) -> MpcResult:
-        """Decelerate at the acceleration limit to a hover, yaw rate to zero: always finite."""
+        """Decelerate (jerk- and acceleration-limited) to a hover, yaw rate to zero: always finite."""
         self.fallback_count += 1
         cfg, n, dt = self.config, self._n, self.config.step_s
-        if self._finite(inp.position_ned_m, inp.velocity_ned_m_s, inp.yaw_rad, inp.yaw_rate_rad_s):
+        if self._finite(inp.position_ned_m, inp.velocity_ned_m_s, inp.acceleration_ned_m_s2, inp.yaw_rad, inp.yaw_rate_rad_s):
             p = np.asarray(inp.position_ned_m, float).copy()
             v = np.asarray(inp.velocity_ned_m_s, float).copy()
+            a = np.asarray(inp.acceleration_ned_m_s2, float).copy()
             yaw, yr = float(inp.yaw_rad), float(inp.yaw_rate_rad_s)
         else:
             last = self._last_result
-            p, v, _a, yaw, yr = last.state_at(inp.time_s if math.isfinite(inp.time_s) else last.time_s)
-        ps, vs, accs, yaws, yrs = [p.copy()], [v.copy()], [], [yaw], [yr]
-        a_lim = np.array([cfg.max_accel_xy_m_s2 / math.sqrt(2)] * 2 + [cfg.max_accel_z_m_s2])
+            p, v, a, yaw, yr = last.state_at(inp.time_s if math.isfinite(inp.time_s) else last.time_s)
+        ps, vs, accs, jerks, yaws, yrs = [p.copy()], [v.copy()], [a.copy()], [], [yaw], [yr]
+        a_lim = np.array([cfg.max_accel_xy_m_s2, cfg.max_accel_xy_m_s2, cfg.max_accel_z_m_s2])
+        j_lim = np.array([cfg.max_jerk_xy_m_s3, cfg.max_jerk_xy_m_s3, cfg.max_jerk_z_m_s3])
         for _ in range(n):
-            a = np.clip(-v / dt, -a_lim, a_lim)
-            p = p + v * dt + 0.5 * a * dt * dt
-            v = v + a * dt
+            a_wanted = np.clip(-v / 1.0, -a_lim, a_lim)
+            j = np.clip((a_wanted - a) / dt, -j_lim, j_lim)
+            p = p + v * dt + a * dt**2 / 2 + j * dt**3 / 6
+            v = v + a * dt + j * dt**2 / 2
+            a = a + j * dt
             ya = float(np.clip(-yr / dt, -cfg.max_yaw_accel_rad_s2, cfg.max_yaw_accel_rad_s2))
             yaw, yr = yaw + yr * dt + 0.5 * ya * dt * dt, yr + ya * dt
             ps.append(p.copy())
             vs.append(v.copy())
-            accs.append(a)
+            accs.append(a.copy())
+            jerks.append(j)
             yaws.append(yaw)
             yrs.append(yr)
         t = inp.time_s if math.isfinite(inp.time_s) else (self._last_result.time_s if self._last_result else 0.0)
-        r = MpcResult(status, t, np.array(ps), np.array(vs), np.array(accs), np.array(yaws), np.array(yrs),
+        r = MpcResult(status, t, np.array(ps), np.array(vs), np.array(accs), np.array(jerks), np.array(yaws), np.array(yrs),
                       {}, time.perf_counter() - t_start, why)
         r._step_s = dt
         self._u_prev = np.zeros(self._nu)

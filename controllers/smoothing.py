@@ -16,6 +16,10 @@ so each horizontal axis gets ``limit / sqrt(2)`` and the norm never exceeds
 the limit (documented conservatism).  In NED, "up" is negative z, so the z
 axis has asymmetric limits (``min_velocity = -up``).
 
+The three translational axes are one time-synchronised Ruckig instance (they
+arrive together, so the path is the planned one); yaw is a separate 1-DoF
+instance, so a slow yaw never stretches the position trajectory.
+
 Shape (as Ruckig's own API): :meth:`SetpointSmoother.set_target` with a
 target state and the time it should be reached; :meth:`SetpointSmoother.step`
 once per output period returns a :class:`Setpoint`.  No threads, no clocks.
@@ -28,7 +32,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError
 
 __all__ = ["MotionLimits", "Setpoint", "SetpointSmoother", "follower_limits"]
 
@@ -47,7 +51,7 @@ class MotionLimits:
     max_jerk_z_m_s3: float = 4.0
     max_yaw_rate_rad_s: float = math.radians(60.0)
     max_yaw_accel_rad_s2: float = math.radians(20.0)
-    max_yaw_jerk_rad_s3: float = math.radians(60.0)
+    max_yaw_jerk_rad_s3: float = math.radians(200.0)
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -101,34 +105,109 @@ class Setpoint:
     yaw_rate_rad_s: float
 
 
+class _Axis:
+    """One Ruckig instance over some DoFs, with the error handling both instances share."""
+
+    def __init__(self, dofs: int, period_s: float, vmin, vmax, amin, amax, jmax) -> None:
+        self.otg = Ruckig(dofs, period_s)
+        self.inp = InputParameter(dofs)
+        self.out = OutputParameter(dofs)
+        self.dofs = dofs
+        self.period_s = period_s
+        self.vmin, self.vmax = np.asarray(vmin, float), np.asarray(vmax, float)
+        self.amin, self.amax = np.asarray(amin, float), np.asarray(amax, float)
+        self.jmax = np.asarray(jmax, float)
+        inp = self.inp
+        inp.max_velocity, inp.min_velocity = self.vmax.tolist(), self.vmin.tolist()
+        inp.max_acceleration, inp.min_acceleration = self.amax.tolist(), self.amin.tolist()
+        inp.max_jerk = self.jmax.tolist()
+        self.error_count = 0
+        self.last_result: Result | None = None
+
+    def reset(self, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
+        v = np.clip(v, self.vmin, self.vmax)
+        a = np.clip(a, self.amin, self.amax)
+        inp = self.inp
+        inp.current_position, inp.current_velocity, inp.current_acceleration = list(map(float, p)), list(map(float, v)), list(map(float, a))
+        inp.target_position, inp.target_velocity, inp.target_acceleration = list(map(float, p)), [0.0] * self.dofs, [0.0] * self.dofs
+        inp.minimum_duration = None
+
+    def set_target(self, p: np.ndarray, v: np.ndarray, a: np.ndarray, arrive_in_s: float | None) -> None:
+        v = np.clip(v, self.vmin * 0.999, self.vmax * 0.999)
+        a = np.clip(a, self.amin * 0.999, self.amax * 0.999)
+        inp = self.inp
+        inp.target_position, inp.target_velocity, inp.target_acceleration = list(map(float, p)), list(map(float, v)), list(map(float, a))
+        inp.minimum_duration = arrive_in_s
+
+    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        inp = self.inp
+        return np.array(inp.current_position), np.array(inp.current_velocity), np.array(inp.current_acceleration)
+
+    def step(self) -> None:
+        inp, out = self.inp, self.out
+        try:
+            result = self.otg.update(inp, out)
+        except RuckigError:
+            # A target whose acceleration would inevitably carry it past the velocity
+            # limit is invalid for Ruckig: aim at the same state with zero acceleration.
+            inp.target_acceleration = [0.0] * self.dofs
+            try:
+                result = self.otg.update(inp, out)
+            except RuckigError:
+                result = Result.ErrorInvalidInput
+        self.last_result = result
+        if result in (Result.Working, Result.Finished) and all(
+            math.isfinite(x) for x in (*out.new_position, *out.new_velocity, *out.new_acceleration)
+        ):
+            out.pass_to_input(inp)
+            return
+        # Keep the stream continuous: coast with the acceleration ramped towards zero at the
+        # jerk limit, and retry next period.
+        self.error_count += 1
+        p, v, a = self.state()
+        dt = self.period_s
+        a_new = a - np.clip(a, -self.jmax * dt, self.jmax * dt)
+        v_new = np.clip(v + 0.5 * (a + a_new) * dt, self.vmin, self.vmax)
+        p_new = p + 0.5 * (v + v_new) * dt
+        inp.current_position, inp.current_velocity, inp.current_acceleration = p_new.tolist(), v_new.tolist(), a_new.tolist()
+
+
 class SetpointSmoother:
-    """4-DoF Ruckig (north, east, down, unwrapped yaw) at a fixed output period."""
+    """Ruckig over (north, east, down), time-synchronised, plus a separate 1-DoF Ruckig
+    for the unwrapped yaw (so a slow yaw never stretches the position trajectory)."""
 
     def __init__(self, limits: MotionLimits, period_s: float = 0.02) -> None:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ValueError(f"period_s must be positive, got {period_s!r}")
-        self.limits = limits
+        self.limits = lim = limits
         self.period_s = period_s
-        self._otg = Ruckig(4, period_s)
-        self._inp = InputParameter(4)
-        self._out = OutputParameter(4)
         s2 = math.sqrt(2.0)
-        lim = limits
-        self._vmax = np.array([lim.max_speed_xy_m_s / s2, lim.max_speed_xy_m_s / s2, lim.max_speed_down_m_s, lim.max_yaw_rate_rad_s])
-        self._vmin = -np.array([lim.max_speed_xy_m_s / s2, lim.max_speed_xy_m_s / s2, lim.max_speed_up_m_s, lim.max_yaw_rate_rad_s])
-        self._amax = np.array([lim.max_accel_xy_m_s2 / s2, lim.max_accel_xy_m_s2 / s2, lim.max_accel_down_m_s2, lim.max_yaw_accel_rad_s2])
-        self._amin = -np.array([lim.max_accel_xy_m_s2 / s2, lim.max_accel_xy_m_s2 / s2, lim.max_accel_up_m_s2, lim.max_yaw_accel_rad_s2])
-        self._jmax = np.array([lim.max_jerk_xy_m_s3 / s2, lim.max_jerk_xy_m_s3 / s2, lim.max_jerk_z_m_s3, lim.max_yaw_jerk_rad_s3])
-        inp = self._inp
-        inp.max_velocity = self._vmax.tolist()
-        inp.min_velocity = self._vmin.tolist()
-        inp.max_acceleration = self._amax.tolist()
-        inp.min_acceleration = self._amin.tolist()
-        inp.max_jerk = self._jmax.tolist()
+        self._xyz = _Axis(
+            3, period_s,
+            vmin=[-lim.max_speed_xy_m_s / s2, -lim.max_speed_xy_m_s / s2, -lim.max_speed_up_m_s],
+            vmax=[lim.max_speed_xy_m_s / s2, lim.max_speed_xy_m_s / s2, lim.max_speed_down_m_s],
+            amin=[-lim.max_accel_xy_m_s2 / s2, -lim.max_accel_xy_m_s2 / s2, -lim.max_accel_up_m_s2],
+            amax=[lim.max_accel_xy_m_s2 / s2, lim.max_accel_xy_m_s2 / s2, lim.max_accel_down_m_s2],
+            jmax=[lim.max_jerk_xy_m_s3 / s2, lim.max_jerk_xy_m_s3 / s2, lim.max_jerk_z_m_s3],
+        )
+        self._yaw = _Axis(1, period_s, [-lim.max_yaw_rate_rad_s], [lim.max_yaw_rate_rad_s],
+                          [-lim.max_yaw_accel_rad_s2], [lim.max_yaw_accel_rad_s2], [lim.max_yaw_jerk_rad_s3])
+        # Yaw is driven through Ruckig's velocity interface: a position target with a
+        # non-zero target rate makes a time-optimal profile back up to gain run-up, which
+        # re-targeting at 10 Hz would repeat forever.  A rate target (plan rate + P on the
+        # yaw error) is jerk-limited and never backs up.
+        self._yaw.inp.control_interface = ControlInterface.Velocity
+        self.yaw_gain_1_s = 1.5
         self._time_s = 0.0
         self._initialised = False
-        self.error_count = 0
-        self.last_result: Result | None = None
+
+    @property
+    def error_count(self) -> int:
+        return self._xyz.error_count + self._yaw.error_count
+
+    @property
+    def last_result(self) -> Result | None:
+        return self._xyz.last_result
 
     @property
     def initialised(self) -> bool:
@@ -136,9 +215,10 @@ class SetpointSmoother:
 
     @property
     def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Current (position, velocity, acceleration) of the stream, 4-vectors (yaw unwrapped)."""
-        inp = self._inp
-        return np.array(inp.current_position), np.array(inp.current_velocity), np.array(inp.current_acceleration)
+        """Current (position, velocity, acceleration) of the stream, 4-vectors (yaw unwrapped last)."""
+        p, v, a = self._xyz.state()
+        yp, yv, ya = self._yaw.state()
+        return np.append(p, yp), np.append(v, yv), np.append(a, ya)
 
     def reset(self, time_s: float, position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray,
               acceleration_ned_m_s2: np.ndarray, yaw_rad: float, yaw_rate_rad_s: float = 0.0) -> None:
@@ -146,13 +226,9 @@ class SetpointSmoother:
         values = [position_ned_m, velocity_ned_m_s, acceleration_ned_m_s2, yaw_rad, yaw_rate_rad_s, time_s]
         if not all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in values):
             raise ValueError("cannot start the setpoint stream from a non-finite state")
-        p = np.append(np.asarray(position_ned_m, float), yaw_rad)
-        v = np.clip(np.append(np.asarray(velocity_ned_m_s, float), yaw_rate_rad_s), self._vmin, self._vmax)
-        a = np.clip(np.append(np.asarray(acceleration_ned_m_s2, float), 0.0), self._amin, self._amax)
-        inp = self._inp
-        inp.current_position, inp.current_velocity, inp.current_acceleration = p.tolist(), v.tolist(), a.tolist()
-        inp.target_position, inp.target_velocity, inp.target_acceleration = p.tolist(), [0.0] * 4, [0.0] * 4
-        inp.minimum_duration = None
+        self._xyz.reset(np.asarray(position_ned_m, float), np.asarray(velocity_ned_m_s, float),
+                        np.asarray(acceleration_ned_m_s2, float))
+        self._yaw.reset(np.array([yaw_rad], float), np.array([yaw_rate_rad_s], float), np.zeros(1))
         self._time_s = float(time_s)
         self._initialised = True
 
@@ -164,54 +240,31 @@ class SetpointSmoother:
         velocity above them); ``yaw_rad`` is unwrapped to the branch nearest
         the stream's yaw; ``arrive_in_s`` sets Ruckig's minimum duration so
         the stream follows the MPC plan's timing instead of racing ahead.
+        Yaw goes through Ruckig's velocity interface: target rate =
+        ``yaw_rate_rad_s`` + ``yaw_gain_1_s`` x (yaw error), clipped.
         """
         if not self._initialised:
             raise RuntimeError("call reset() before set_target()")
         values = [position_ned_m, velocity_ned_m_s, acceleration_ned_m_s2, yaw_rad, yaw_rate_rad_s]
         if not all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in values):
             return False
-        inp = self._inp
-        yaw_now = inp.current_position[3]
-        yaw_target = yaw_now + math.remainder(float(yaw_rad) - yaw_now, 2 * math.pi)
-        p = np.append(np.asarray(position_ned_m, float), yaw_target)
-        v = np.clip(np.append(np.asarray(velocity_ned_m_s, float), yaw_rate_rad_s), self._vmin * 0.999, self._vmax * 0.999)
-        a = np.clip(np.append(np.asarray(acceleration_ned_m_s2, float), 0.0), self._amin * 0.999, self._amax * 0.999)
-        inp.target_position, inp.target_velocity, inp.target_acceleration = p.tolist(), v.tolist(), a.tolist()
-        inp.minimum_duration = None if arrive_in_s is None or not math.isfinite(arrive_in_s) or arrive_in_s <= 0 else float(arrive_in_s)
+        arrive = None if arrive_in_s is None or not math.isfinite(arrive_in_s) or arrive_in_s <= 0 else float(arrive_in_s)
+        self._xyz.set_target(np.asarray(position_ned_m, float), np.asarray(velocity_ned_m_s, float),
+                             np.asarray(acceleration_ned_m_s2, float), arrive)
+        yaw_now = float(self._yaw.inp.current_position[0])
+        yaw_error = math.remainder(float(yaw_rad) - yaw_now, 2 * math.pi)
+        rate = float(yaw_rate_rad_s) + self.yaw_gain_1_s * yaw_error
+        self._yaw.set_target(np.array([yaw_now + yaw_error]), np.array([rate]), np.zeros(1), None)
         return True
 
     def step(self) -> Setpoint:
         """Advance one period and return the setpoint for the new time (always finite)."""
         if not self._initialised:
             raise RuntimeError("call reset() before step()")
-        inp, out = self._inp, self._out
-        try:
-            result = self._otg.update(inp, out)
-        except RuckigError:
-            # A target whose acceleration would inevitably carry it past the velocity
-            # limit is invalid for Ruckig: aim at the same state with zero acceleration.
-            inp.target_acceleration = [0.0] * 4
-            try:
-                result = self._otg.update(inp, out)
-            except RuckigError:
-                result = Result.ErrorInvalidInput
-        self.last_result = result
-        if result in (Result.Working, Result.Finished) and all(
-            math.isfinite(x) for x in (*out.new_position, *out.new_velocity, *out.new_acceleration)
-        ):
-            out.pass_to_input(inp)
-        else:
-            # Keep the stream continuous: coast on the current state with the acceleration
-            # ramped towards zero at the jerk limit, and retry next period.
-            self.error_count += 1
-            p, v, a = (np.array(x) for x in (inp.current_position, inp.current_velocity, inp.current_acceleration))
-            dt = self.period_s
-            a_new = a - np.clip(a, -self._jmax * dt, self._jmax * dt)
-            v_new = np.clip(v + 0.5 * (a + a_new) * dt, self._vmin, self._vmax)
-            p_new = p + 0.5 * (v + v_new) * dt
-            inp.current_position, inp.current_velocity, inp.current_acceleration = p_new.tolist(), v_new.tolist(), a_new.tolist()
+        self._xyz.step()
+        self._yaw.step()
         self._time_s += self.period_s
-        p, v, a = (np.array(x) for x in (inp.current_position, inp.current_velocity, inp.current_acceleration))
+        p, v, a = self.state
         yaw = math.remainder(p[3], 2 * math.pi)
         return Setpoint(self._time_s, p[:3].copy(), v[:3].copy(), a[:3].copy(), float(yaw), float(v[3]))
 

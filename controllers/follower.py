@@ -1,0 +1,285 @@
+"""The follow loop: VIP fixes in, 50 Hz jerk-limited setpoints out.
+
+Why this shape: the MPC (``controllers.mpc``) plans at 10 Hz, PX4 wants
+setpoints at 50 Hz, and tests must run a 100 s walk in simulated time.  So
+:meth:`Follower.step` takes the time and the vehicle state, runs the MPC when
+it is due, and always returns one setpoint from the Ruckig stream
+(``controllers.smoothing``).  Nothing sleeps or reads a clock.
+
+The MPC plans from the *stream's* state (the reference PX4 is tracking), not
+from the measured state: the plan stays continuous, sensor noise never enters
+the setpoints, and PX4's own position loop closes the feedback.  If the
+vehicle falls more than ``reanchor_distance_m`` behind its reference (wind,
+a saturated motor) the stream is re-started from the measured state and an
+event is reported.
+
+States:
+
+``approach``  flying to the follow point (from take-off or after re-acquiring);
+              becomes ``follow`` when within ``approach_done_m`` of it.
+``follow``    tracking the point of the band behind the VIP.
+``vip_lost``  no fix for ``vip_lost_after_s``: brake, hold the position and
+              climb ``lost_climb_m`` (a higher camera sees a wider area), report;
+              a new fix returns to ``approach``.
+``stop``      brake and hold; only :meth:`Follower.resume` leaves it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.camera import CameraModel
+from controllers.geometry import Band, BandConfig, VipModel, derive_band
+from controllers.mpc import KeepOutCircle, MpcConfig, MpcFollower, MpcProblemInput, MpcResult
+from controllers.smoothing import MotionLimits, Setpoint, SetpointSmoother, follower_limits
+from controllers.vip_estimator import VipEstimate, VipEstimator, VipEstimatorConfig
+
+__all__ = ["FollowerConfig", "FollowerEvent", "Follower", "VehicleKinematics", "APPROACH", "FOLLOW", "VIP_LOST", "STOP"]
+
+log = logging.getLogger(__name__)
+
+APPROACH, FOLLOW, VIP_LOST, STOP = "approach", "follow", "vip_lost", "stop"
+
+
+@dataclass(frozen=True)
+class FollowerConfig:
+    """Rates, target and behaviour of the loop.  ``target_distance_m`` /
+    ``target_height_m`` (height above ground) of None pick the band's
+    largest-margin point; given values are moved into the band if outside."""
+
+    mpc_rate_hz: float = 10.0
+    setpoint_rate_hz: float = 50.0
+    target_distance_m: float | None = None
+    target_height_m: float | None = None
+    lookahead_s: float | None = None  # Ruckig target time ahead; None = one MPC period
+    vip_lost_after_s: float = 3.0
+    lost_climb_m: float = 2.0
+    approach_done_m: float = 1.0
+    reanchor_distance_m: float = 3.0
+    max_speed_xy_m_s: float = 5.0
+    max_jerk_xy_m_s3: float = 2.0
+    camera: CameraModel = field(default_factory=CameraModel)
+    vip: VipModel = field(default_factory=VipModel)
+    band: BandConfig = field(default_factory=BandConfig)
+    estimator: VipEstimatorConfig = field(default_factory=VipEstimatorConfig)
+    horizon_steps: int = 20
+
+    def __post_init__(self) -> None:
+        if not (0 < self.mpc_rate_hz <= self.setpoint_rate_hz):
+            raise ValueError("need 0 < mpc_rate_hz <= setpoint_rate_hz")
+        for name in ("target_distance_m", "target_height_m"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be positive and finite, got {v!r}")
+
+
+@dataclass(frozen=True)
+class VehicleKinematics:
+    """The part of the vehicle's state the follower reads (NED, from telemetry)."""
+
+    time_s: float
+    position_ned_m: np.ndarray
+    velocity_ned_m_s: np.ndarray
+    yaw_rad: float
+
+    @classmethod
+    def of(cls, state) -> "VehicleKinematics":
+        """From any object with time_s, position_ned_m, velocity_ned_m_s, yaw_rad (e.g. sitl TruthState)."""
+        return cls(float(state.time_s), np.asarray(state.position_ned_m, float), np.asarray(state.velocity_ned_m_s, float),
+                   float(state.yaw_rad))
+
+
+@dataclass(frozen=True)
+class FollowerEvent:
+    time_s: float
+    kind: str  # state_change, vip_lost, vip_reacquired, mpc_fallback, reanchored, target_adjusted, bad_fix
+    message: str
+
+
+class Follower:
+    """MPC at ``mpc_rate_hz``, Ruckig setpoints at ``setpoint_rate_hz``, simulated time."""
+
+    def __init__(self, config: FollowerConfig | None = None, autopilot_limits: MotionLimits | None = None) -> None:
+        self.config = cfg = config or FollowerConfig()
+        lim = follower_limits(autopilot_limits or MotionLimits(), cfg.max_speed_xy_m_s, cfg.max_jerk_xy_m_s3)
+        self.limits = lim
+        # The MPC plans a little inside the stream's per-axis limits (Ruckig bounds each
+        # axis; horizontal axes get limit/sqrt(2)) so that Ruckig only has to follow.
+        s2 = math.sqrt(2.0)
+        self.mpc = MpcFollower(MpcConfig(
+            horizon_steps=cfg.horizon_steps, step_s=1.0 / cfg.mpc_rate_hz,
+            max_speed_xy_m_s=0.9 * lim.max_speed_xy_m_s / s2, max_speed_up_m_s=0.9 * lim.max_speed_up_m_s,
+            max_speed_down_m_s=0.9 * lim.max_speed_down_m_s, max_accel_xy_m_s2=0.85 * lim.max_accel_xy_m_s2 / s2,
+            max_accel_z_m_s2=0.85 * min(lim.max_accel_up_m_s2, lim.max_accel_down_m_s2),
+            max_jerk_xy_m_s3=0.9 * lim.max_jerk_xy_m_s3 / s2, max_jerk_z_m_s3=0.9 * lim.max_jerk_z_m_s3,
+            max_yaw_rate_rad_s=0.9 * lim.max_yaw_rate_rad_s, max_yaw_accel_rad_s2=0.95 * lim.max_yaw_accel_rad_s2,
+            weight_slack_l1=50.0, weight_slack_l2=50.0, osqp_eps=1e-3,
+        ))
+        self.smoother = SetpointSmoother(lim, 1.0 / cfg.setpoint_rate_hz)
+        self.smoother.yaw_gain_1_s = 0.0  # the MPC closes the yaw loop
+        self.estimator = VipEstimator(cfg.estimator)
+        self.nominal_band = derive_band(cfg.camera, cfg.vip, cfg.band)
+        self.target_distance_m, self.target_height_above_head_m = self._choose_target()
+        self.state = APPROACH
+        self.events: list[FollowerEvent] = []
+        self.obstacles: list[KeepOutCircle] = []
+        self.last_plan: MpcResult | None = None
+        self.last_setpoint: Setpoint | None = None
+        self.last_band: Band = self.nominal_band
+        self._next_mpc_s = -math.inf
+        self._hold_target: np.ndarray | None = None
+        self._hold_yaw = 0.0
+        self.mpc_statuses: dict[str, int] = {}
+        self._started = False
+
+    # --- configuration ----------------------------------------------------------------
+    def _choose_target(self) -> tuple[float, float]:
+        cfg, band = self.config, self.nominal_band
+        best = band.largest_margin_point()
+        if best is None:
+            raise ValueError("the (d, h') band is empty for this camera and VIP: no position sees the VIP and the way ahead")
+        if cfg.target_distance_m is None and cfg.target_height_m is None:
+            return best.distance_m, best.height_above_head_m
+        d = cfg.target_distance_m if cfg.target_distance_m is not None else best.distance_m
+        hp = (cfg.target_height_m - cfg.vip.height_m) if cfg.target_height_m is not None else best.height_above_head_m
+        d_in, hp_in = band.nearest_point(d, hp, margin_m=0.3)
+        if abs(d_in - d) > 1e-6 or abs(hp_in - hp) > 1e-6:
+            self._pending_target_note = (
+                f"requested distance {d:.2f} m / height {hp + cfg.vip.height_m:.2f} m is outside the camera band "
+                f"({', '.join(band.violated(d, hp)) or 'margin'}); using {d_in:.2f} m / {hp_in + cfg.vip.height_m:.2f} m")
+        return d_in, hp_in
+
+    def _event(self, t: float, kind: str, message: str) -> None:
+        self.events.append(FollowerEvent(t, kind, message))
+        log.info("follower %s at %.2f s: %s", kind, t, message)
+
+    def _set_state(self, t: float, new: str, why: str) -> None:
+        if new != self.state:
+            self._event(t, "state_change", f"{self.state} -> {new}: {why}")
+            self.state = new
+
+    # --- inputs -------------------------------------------------------------------------
+    def observe_vip(self, t_s: float, position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray | None = None,
+                    position_std_m: float | None = None, heading_rad: float | None = None) -> bool:
+        """Feed one VIP fix (tracker, FOLLOW_TARGET); False if rejected (reported)."""
+        was_lost = self.state == VIP_LOST
+        ok = self.estimator.add_fix(t_s, position_ned_m, velocity_ned_m_s, position_std_m, heading_rad=heading_rad)
+        if not ok:
+            self._event(t_s, "bad_fix", "VIP fix rejected (non-finite or implausible jump)")
+        elif was_lost:
+            self._event(t_s, "vip_reacquired", "VIP fix received again")
+            self._set_state(t_s, APPROACH, "VIP re-acquired")
+            self.mpc.reset()
+        return ok
+
+    def set_obstacles(self, circles: list[KeepOutCircle]) -> None:
+        self.obstacles = list(circles)
+
+    def stop(self, t_s: float) -> None:
+        """Brake and hold (Ctrl-C, user request)."""
+        if self.state != STOP:
+            self._set_state(t_s, STOP, "stop requested")
+            self._begin_hold(climb_m=0.0)
+
+    def resume(self, t_s: float) -> None:
+        if self.state == STOP:
+            self._set_state(t_s, APPROACH, "resumed")
+            self.mpc.reset()
+
+    # --- the loop -----------------------------------------------------------------------
+    def start(self, vehicle: VehicleKinematics) -> None:
+        """Begin the setpoint stream at the vehicle's current state."""
+        self.smoother.reset(vehicle.time_s, vehicle.position_ned_m, vehicle.velocity_ned_m_s, np.zeros(3), vehicle.yaw_rad)
+        self._started = True
+        if getattr(self, "_pending_target_note", None):
+            self._event(vehicle.time_s, "target_adjusted", self._pending_target_note)
+        self._event(vehicle.time_s, "state_change", f"started in {self.state}")
+
+    def _begin_hold(self, climb_m: float) -> None:
+        p, v, a = self.smoother.state
+        # where a jerk-limited brake ends, roughly: p + v * t_stop / 2
+        t_stop = np.abs(v[:3]) / max(1e-3, self.limits.max_accel_xy_m_s2 / math.sqrt(2)) + 0.5
+        hold = p[:3] + 0.5 * v[:3] * t_stop
+        est = self.estimator.estimate(self.smoother.time_s)
+        ground_down = float(est.position_ned_m[2]) if est is not None else 0.0  # the VIP walks on the ground
+        ceiling_down = ground_down - self.config.band.max_height_m  # never above the band's max height
+        hold[2] = max(hold[2] - climb_m, ceiling_down)
+        self._hold_target = hold
+        self._hold_yaw = float(p[3])
+
+    def step(self, t_s: float, vehicle: VehicleKinematics) -> Setpoint:
+        """One setpoint period: returns the setpoint for time ``t_s + period`` (always finite)."""
+        if not self._started:
+            self.start(vehicle)
+        cfg = self.config
+        self._check_reanchor(t_s, vehicle)
+        est = self.estimator.estimate(t_s)
+        if self.state in (APPROACH, FOLLOW):
+            if est is None or est.age_s > cfg.vip_lost_after_s:
+                self._set_state(t_s, VIP_LOST, "no VIP fix" if est is None else f"no VIP fix for {est.age_s:.1f} s")
+                self._event(t_s, "vip_lost", "holding position and climbing to widen the view")
+                self._begin_hold(climb_m=cfg.lost_climb_m)
+        if self.state in (VIP_LOST, STOP):
+            if self._hold_target is None:
+                self._begin_hold(0.0)
+            self.smoother.set_target(self._hold_target, np.zeros(3), np.zeros(3), self._hold_yaw, 0.0)
+        elif t_s >= self._next_mpc_s - 1e-9:
+            self._next_mpc_s = t_s + 1.0 / cfg.mpc_rate_hz
+            self.estimator.advance_heading(t_s)
+            est = self.estimator.estimate(t_s)
+            self._run_mpc(t_s, est)
+        sp = self.smoother.step()
+        self.last_setpoint = sp
+        return sp
+
+    def _check_reanchor(self, t_s: float, vehicle: VehicleKinematics) -> None:
+        p, _v, _a = self.smoother.state
+        if not np.all(np.isfinite(vehicle.position_ned_m)):
+            return
+        gap = float(np.linalg.norm(vehicle.position_ned_m - p[:3]))
+        if gap > self.config.reanchor_distance_m and np.all(np.isfinite(vehicle.velocity_ned_m_s)):
+            self.smoother.reset(t_s, vehicle.position_ned_m, vehicle.velocity_ned_m_s, np.zeros(3),
+                                vehicle.yaw_rad if math.isfinite(vehicle.yaw_rad) else float(p[3]))
+            self.mpc.reset()
+            self._event(t_s, "reanchored", f"vehicle {gap:.1f} m from its reference: stream restarted from the measured state")
+
+    def _run_mpc(self, t_s: float, est: VipEstimate) -> None:
+        cfg = self.config
+        p, v, a = self.smoother.state
+        band = derive_band(cfg.camera, cfg.vip, cfg.band, walking_speed_m_s=min(3.0, est.speed_m_s))
+        self.last_band = band
+        inp = MpcProblemInput(
+            time_s=t_s, position_ned_m=p[:3], velocity_ned_m_s=v[:3], acceleration_ned_m_s2=a[:3],
+            yaw_rad=float(p[3]), yaw_rate_rad_s=float(v[3]),
+            vip_position_ned_m=est.position_ned_m, vip_velocity_ned_m_s=est.velocity_ned_m_s,
+            vip_heading_rad=est.heading_rad, vip_height_m=cfg.vip.height_m,
+            target_distance_m=self.target_distance_m, target_height_above_head_m=self.target_height_above_head_m,
+            band=band, obstacles=self.obstacles,
+        )
+        plan = self.mpc.solve(inp)
+        self.last_plan = plan
+        self.mpc_statuses[plan.status] = self.mpc_statuses.get(plan.status, 0) + 1
+        if plan.is_fallback:
+            self._event(t_s, "mpc_fallback", f"{plan.status}: {plan.message}")
+        # Aim Ruckig at the plan's state one MPC period ahead: the plan is jerk-feasible from the
+        # stream's state, so Ruckig reaches it on time and the next plan starts where it arrives.
+        ahead_s = cfg.lookahead_s if cfg.lookahead_s is not None else 1.0 / cfg.mpc_rate_hz
+        # Yaw: the plan starts at the stream's yaw, so its rate is the command (no extra
+        # feedback: a P term on "plan yaw ahead - stream yaw" would feed the rate back on itself).
+        pt, vt, at, yt, yrt = plan.state_at(t_s + ahead_s)
+        self.smoother.set_target(pt, vt, at, yt, yrt, arrive_in_s=ahead_s)
+        if self.state == APPROACH:
+            ref = self.follow_point(est)
+            if np.linalg.norm(p[:3] - ref) < cfg.approach_done_m:
+                self._set_state(t_s, FOLLOW, "at the follow point")
+
+    def follow_point(self, est: VipEstimate) -> np.ndarray:
+        """The target point behind the VIP along its smoothed heading (NED)."""
+        h = np.array([math.cos(est.heading_rad), math.sin(est.heading_rad)])
+        xy = est.position_ned_m[:2] - self.target_distance_m * h
+        z = est.position_ned_m[2] - self.config.vip.height_m - self.target_height_above_head_m
+        return np.array([xy[0], xy[1], z])
