@@ -110,4 +110,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # Run the canonical module, so that ``UserError`` raised by subcommands (imported
+    # from ``mission.cli``) is the same class this dispatcher catches.
+    from mission.cli import main as _canonical_main
+
+    sys.exit(_canonical_main())

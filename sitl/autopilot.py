@@ -502,7 +502,9 @@ class MockAutopilot:
             cache["geo"] = self._global_estimate()
         lat, lon, alt_amsl = cache["geo"]
         home_alt = st.home.altitude_amsl_m if st.home else self.config.home[2]
-        roll, pitch = truth.roll_pitch_rad
+        if "rp" not in cache:
+            cache["rp"] = truth.roll_pitch_rad
+        roll, pitch = cache["rp"]
         if name == "HEARTBEAT":
             return messages.heartbeat(mav, st)
         if name == "SYS_STATUS":

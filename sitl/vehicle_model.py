@@ -76,7 +76,7 @@ class TruthState:
     def roll_pitch_rad(self) -> tuple[float, float]:
         """Roll and pitch that point the body z axis along the thrust vector."""
         t = -self.thrust_accel_ned_m_s2  # thrust is along -body z
-        norm = float(np.linalg.norm(t))
+        norm = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2])
         if norm < 1e-6:
             return 0.0, 0.0
         # rotate thrust into the yaw frame
@@ -137,7 +137,7 @@ class MulticopterModel:
         cmd = cmd.copy()
         if cmd[2] > -0.0:
             cmd[2] = -0.0
-        mag = float(np.linalg.norm(cmd))
+        mag = math.sqrt(cmd[0] * cmd[0] + cmd[1] * cmd[1] + cmd[2] * cmd[2])
         max_acc = a.max_thrust_accel_m_s2
         min_acc = GRAVITY_M_S2 * a.idle_thrust_fraction if armed else 0.0
         if mag > max_acc:
@@ -182,7 +182,8 @@ class MulticopterModel:
             s.yaw_rate_rad_s = 0.0
         s.yaw_rad = wrap_pi(s.yaw_rad + s.yaw_rate_rad_s * dt_s)
 
-        thrust_fraction = float(np.linalg.norm(s.thrust_accel_ned_m_s2)) / GRAVITY_M_S2 if armed else 0.0
+        t = s.thrust_accel_ned_m_s2
+        thrust_fraction = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]) / GRAVITY_M_S2 if armed else 0.0
         s.current_a = (a.hover_current_a * thrust_fraction**1.5 + 0.5) if armed else 0.3
         s.battery_used_mah += s.current_a * dt_s / 3.6
         s.time_s += dt_s

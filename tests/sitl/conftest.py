@@ -48,16 +48,22 @@ class GroundStation:
         """The last ``kind`` message already received (pymavlink keeps one per type), else the next."""
         return self.conn.messages.get(kind) or self.recv(kind, timeout_s)
 
-    def command(self, command: int, *params: float, target_system: int = 1, wait_s: float = 0.5) -> list[int]:
-        """Send COMMAND_LONG and return every ACK result for it within ``wait_s``."""
+    def command(self, command: int, *params: float, target_system: int = 1, wait_s: float = 0.5, retries: int = 3) -> list[int]:
+        """Send COMMAND_LONG and return every ACK result for it within ``wait_s``.
+
+        Like MAVSDK, resend (up to ``retries`` times) when no ACK came back.
+        """
         p = list(params) + [0.0] * (7 - len(params))
-        self.mav.command_long_send(target_system, 1, command, 0, *p)
-        results = []
-        deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline:
-            msg = self.recv("COMMAND_ACK", timeout_s=deadline - time.monotonic(), condition=lambda m: m.command == command)
-            if msg is not None:
-                results.append(msg.result)
+        results: list[int] = []
+        for attempt in range(retries):
+            self.mav.command_long_send(target_system, 1, command, attempt, *p)
+            deadline = time.monotonic() + wait_s
+            while time.monotonic() < deadline:
+                msg = self.recv("COMMAND_ACK", timeout_s=deadline - time.monotonic(), condition=lambda m: m.command == command)
+                if msg is not None:
+                    results.append(msg.result)
+            if results:
+                break
         return results
 
     def set_mode(self, main: int, sub: int = 0, armed: bool = False) -> list[int]:
