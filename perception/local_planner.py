@@ -185,11 +185,11 @@ def vip_reference(obs: Observation) -> VipReference:
 
 
 def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_height_m: float,
-                      stride_px: int = 3) -> tuple[float, float, float]:
+                      max_points: int = 800) -> tuple[float, float, float]:
     """(distance to the VIP, distance ahead of the VIP, depth) of an obstacle's nearest part, metres.
 
     Back-projects the obstacle's pixels (its mask, else its box) with the
-    metric depth, keeps points higher than ``min_height_m`` above the ground
+    metric depth (about ``max_points`` of them), keeps points higher than ``min_height_m`` above the ground
     (a box also holds ground pixels), and takes the one nearest the VIP in
     the horizontal plane.  No depth map -> the box's bottom edge on the
     ground plane (good for things standing on the ground).
@@ -199,6 +199,8 @@ def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_h
     x1, y1 = max(0, x1), max(0, y1)
     x2, y2 = min(cam.width_px, max(x2, x1 + 1)), min(cam.height_px, max(y2, y1 + 1))
     forward = np.array([math.cos(obs.drone_yaw_rad), math.sin(obs.drone_yaw_rad)])
+    # About max_points samples per obstacle, whatever its size on screen.
+    stride_px = max(1, int(math.ceil(math.sqrt((x2 - x1) * (y2 - y1) / max_points))))
     if obs.depth_m is not None:
         depth = obs.depth_m[y1:y2:stride_px, x1:x2:stride_px]
         vv, uu = np.meshgrid(np.arange(y1, y2, stride_px), np.arange(x1, x2, stride_px), indexing="ij")
@@ -372,8 +374,7 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
 
     if obs.depth_m is not None:
         rows_until = int(min(max(obs.vip.box[3], 1), cam.height_px)) if obs.vip is not None else None
-        depth = exclude_vip_pixels(obs.depth_m[: rows_until or None], obs.vip)
-        h_mean = partition_mean_depth(depth, bounds, None, config.depth_clip_m, config.depth_stride_px)
+        h_mean = _partition_mean_depth_without_vip(obs, bounds, rows_until, config)
     else:
         reasons.append("no depth map: partitions ranked by free width only")
         h_mean = [float("nan")] * config.n_partitions
@@ -421,6 +422,22 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
         vip_visible=vip.visible,
         time_s=obs.time_s,
     )
+
+
+def _partition_mean_depth_without_vip(obs: Observation, bounds: list[tuple[float, float]], rows_until: int | None,
+                                      config: PlannerConfig) -> list[float]:
+    """Algorithm 1 lines 2-6 on every ``depth_stride_px``-th pixel (subsample first, then copy)."""
+    k = max(1, config.depth_stride_px)
+    depth = obs.depth_m[: rows_until or None : k, ::k]
+    vip = obs.vip
+    if vip is not None:
+        x1, y1, x2, y2 = vip.box
+        scaled_box = (x1 / k, y1 / k, x2 / k, y2 / k)
+        mask = None if vip.mask is None or vip.mask.shape != obs.depth_m.shape else vip.mask[::k, ::k]
+        vip = replace(vip, box=scaled_box, mask=mask)
+    depth = exclude_vip_pixels(depth, vip)
+    scaled_bounds = [(a / k, b / k) for a, b in bounds]
+    return partition_mean_depth(depth, scaled_bounds, None, config.depth_clip_m)
 
 
 def _box_ok(det: Detection) -> bool:
