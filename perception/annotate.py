@@ -29,6 +29,14 @@ def annotate(obs: Observation, decision: LocalDecision) -> np.ndarray:
     bounds = partition_bounds(w, len(decision.partition_mean_depth_m) or 3)
     for x0, _ in bounds[1:]:
         cv2.line(img, (int(x0), 0), (int(x0), h - 1), (255, 255, 255), 1, cv2.LINE_AA)
+    # H(i) and W_j per partition, the two numbers Algorithm 1 decides on.
+    for j, (x0, _) in enumerate(bounds):
+        parts = []
+        if j < len(decision.partition_mean_depth_m) and np.isfinite(decision.partition_mean_depth_m[j]):
+            parts.append(f"H {decision.partition_mean_depth_m[j]:.1f}m")
+        if j < len(decision.partition_free_width_m):
+            parts.append(f"W {decision.partition_free_width_m[j]:.1f}m")
+        _text(img, " ".join(parts), (int(x0) + 6, h - 8), (255, 255, 255))
 
     if decision.heading is not None:
         x0, x1 = bounds[decision.heading.partition]
