@@ -336,6 +336,8 @@ class MockAutopilot:
         setpoint = self._current_setpoint()
         self._last_setpoint = setpoint
         if st.armed:
+            if self.navigator.phase == Phase.SPOOLUP or (st.landed_state == LANDED_ON_GROUND and truth.on_ground and not self._climb_commanded(setpoint)):
+                self.vehicle.controller.reset()  # PX4 holds the integrators at zero while landed
             self.vehicle.physics_step(dt, setpoint)
         else:
             self.vehicle.model.step(dt, np.zeros(3), 0.0, armed=False)
@@ -407,6 +409,12 @@ class MockAutopilot:
                     return TrajectorySetpoint(velocity_ned_m_s=np.array([0.0, 0.0, 0.5]), yaw_rad=yaw)
             return self.navigator.update(st, pos, vel, yaw)
         return TrajectorySetpoint(position_ned_m=pos.copy(), yaw_rad=yaw)
+
+    @staticmethod
+    def _climb_commanded(setpoint: TrajectorySetpoint) -> bool:
+        """True if the setpoint asks to go up (otherwise a landed vehicle stays put)."""
+        p, v, a = setpoint.arrays()
+        return bool((np.isfinite(p[2]) and p[2] < -0.2) or (np.isfinite(v[2]) and v[2] < -0.05) or (np.isfinite(a[2]) and a[2] < -0.1))
 
     def _after_navigation(self) -> None:
         st = self.status

@@ -361,12 +361,10 @@ class Navigator:
         if elapsed >= 0.0 and status.landed_state == LANDED_ON_GROUND and status.time_s - status.takeoff_started_s >= 1.7:
             status.landed_state = LANDED_TAKEOFF
             status.announce(SEVERITY_INFO, "Takeoff detected")
-        if elapsed < ramp * 0.8:
-            # Ramp: the vertical velocity setpoint comes up from "push into the ground".
-            frac = max(0.0, elapsed) / ramp
-            vz = 0.5 * (1.0 - frac / 0.8)
+        if elapsed < ramp * 0.95:
+            # The ramp: thrust comes up from idle; the vehicle stays on the ground until near its end.
             return TrajectorySetpoint(position_ned_m=np.array([position[0], position[1], math.nan]),
-                                      velocity_ned_m_s=np.array([math.nan, math.nan, vz]), yaw_rad=yaw_rad)
+                                      velocity_ned_m_s=np.array([math.nan, math.nan, 0.3]), yaw_rad=yaw_rad)
         self.trajectory.reset(np.array([position[0], position[1], position[2]]))
         self.trajectory.go_to(self._takeoff_target, self._takeoff_limits())
         self.phase = Phase.CLIMB
