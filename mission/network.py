@@ -77,6 +77,7 @@ class WalkNetwork:
         self.edge_lon: list[np.ndarray] = shapes_lon
         self.n_nodes = len(self.node_ids)
         self.n_edges = len(tails)
+        self._name_cache: dict[int, str | None] = {}
         self._compute_bearings()
         self._pair_reverse_edges()
         centre_lat = float((self.node_lat.min() + self.node_lat.max()) / 2)
@@ -130,11 +131,20 @@ class WalkNetwork:
     # -- queries ---------------------------------------------------------------
     def edge_name(self, edge: int) -> str | None:
         """Street name (or ref) of an edge; several names of a merged edge are joined with '/'."""
+        cached = self._name_cache.get(edge, self)
+        if cached is not self:
+            return cached
         names = tag_values(self.edge_tags[edge].get("name")) or tag_values(self.edge_tags[edge].get("ref"))
-        return " / ".join(dict.fromkeys(names)) if names else None
+        name = " / ".join(dict.fromkeys(names)) if names else None
+        self._name_cache[edge] = name
+        return name
 
     def edge_highway(self, edge: int) -> str:
-        values = tag_values(self.edge_tags[edge].get("highway"))
+        """The OSM highway type of an edge (the first one of a merged edge)."""
+        value = self.edge_tags[edge].get("highway")
+        if isinstance(value, str) and not value.startswith("["):
+            return value
+        values = tag_values(value)
         return values[0] if values else "unclassified"
 
     def edges_between(self, u_osm: int, v_osm: int) -> list[int]:

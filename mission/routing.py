@@ -317,7 +317,7 @@ class RoutePlanner:
     ) -> SearchResult | None:
         if algorithm == "astar":
             return graph.astar(sources, targets, goal[0], goal[1])
-        return graph.dijkstra(sources, targets)
+        return graph.dijkstra(sources, targets, goal[0], goal[1])
 
     def _start_pieces(self, point: SnappedPoint) -> list[_Piece]:
         """The two ways to leave a start point: on along its edge, or back along the reverse edge."""

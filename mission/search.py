@@ -36,6 +36,11 @@ Dijkstra.
 """
 
 
+SEARCH_BOUND_FACTOR = 2.0
+SEARCH_BOUND_MARGIN_M = 200.0
+"""First bound of the Dijkstra search: this factor times the lower bound, plus this margin (then unbounded)."""
+
+
 def haversine_lower_bound_m(lat1_rad: float, lon1_rad: float, lat2_rad: float, lon2_rad: float) -> float:
     """Great-circle distance on a sphere smaller than the Earth: an admissible A* heuristic, metres.
 
@@ -94,24 +99,29 @@ class CsrSearchGraph:
         self._lat_rad = np.radians(np.asarray(state_lat_deg, dtype=float)).tolist()
         self._lon_rad = np.radians(np.asarray(state_lon_deg, dtype=float)).tolist()
         self._lists_stale = True
+        self.searches_run = 0
+        """How many SciPy runs :meth:`dijkstra` made (a widened bound costs a second run)."""
 
     # -- weights ---------------------------------------------------------
     def set_arc_weights(self, arcs: Sequence[int] | np.ndarray, weights: Sequence[float] | np.ndarray) -> None:
         """Change arc weights in place (``inf`` blocks an arc)."""
-        self.data[self.arc_position[np.asarray(arcs, dtype=np.int64)]] = np.asarray(weights, dtype=float)
-        self._lists_stale = True
+        positions = self.arc_position[np.asarray(arcs, dtype=np.int64)]
+        values = np.broadcast_to(np.asarray(weights, dtype=float), positions.shape)
+        self.data[positions] = values
+        if not self._lists_stale:  # the structure never changes: patch the Python copy of the weights in place
+            for position, value in zip(positions.tolist(), values.tolist()):
+                self._data_list[position] = value
 
     def arc_weight(self, arc: int) -> float:
         return float(self.data[self.arc_position[arc]])
 
     def arc_between(self, tail: int, head: int) -> int:
         """The input arc id from ``tail`` to ``head`` (raises KeyError when there is none)."""
-        lo, hi = int(self.indptr[tail]), int(self.indptr[tail + 1])
-        row = self.indices[lo:hi]
-        hits = np.nonzero(row == head)[0]
-        if len(hits) == 0:
-            raise KeyError((tail, head))
-        return int(self.position_arc[lo + int(hits[0])])
+        indptr, indices, _ = self._adjacency_lists()
+        for slot in range(indptr[tail], indptr[tail + 1]):
+            if indices[slot] == head:
+                return int(self.position_arc[slot])
+        raise KeyError((tail, head))
 
     # -- searches --------------------------------------------------------
     @staticmethod
@@ -122,12 +132,28 @@ class CsrSearchGraph:
                 best[int(state)] = float(cost)
         return best
 
-    def dijkstra(self, sources: Sequence[tuple[int, float]], targets: Sequence[tuple[int, float]]) -> SearchResult | None:
+    def heuristic_m(self, state: int, goal_lat_deg: float, goal_lon_deg: float) -> float:
+        """The haversine lower bound from a state to a goal point, metres."""
+        return haversine_lower_bound_m(self._lat_rad[state], self._lon_rad[state], math.radians(goal_lat_deg), math.radians(goal_lon_deg))
+
+    def dijkstra(
+        self,
+        sources: Sequence[tuple[int, float]],
+        targets: Sequence[tuple[int, float]],
+        goal_lat_deg: float | None = None,
+        goal_lon_deg: float | None = None,
+    ) -> SearchResult | None:
         """Cheapest path from any (state, initial cost) to any (state, final cost), by SciPy's Dijkstra.
 
         A virtual super-source joined to every start state by an arc of its
         initial cost turns the multi-start search into one compiled run.
-        Returns None when no goal is reachable.
+        Given the goal point, the search is first bounded to a cost a little
+        above the haversine lower bound (SciPy's ``limit``: it then settles only
+        the states inside that ball), and widened only when no goal lies
+        within it: a walk's re-plan touches its neighbourhood, not the whole
+        city.  An answer whose cost is within the bound is exact, because any
+        goal outside the ball costs more than the bound.  Returns None when no
+        goal is reachable.
         """
         starts, goals = self._best(sources), self._best(targets)
         if not starts or not goals:
@@ -139,10 +165,20 @@ class CsrSearchGraph:
         indices = np.concatenate([self.indices, start_states])
         data = np.concatenate([self.data, start_costs])
         matrix = csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
-        dist, pred = csgraph_dijkstra(matrix, directed=True, indices=n, return_predecessors=True)
         goal_states = np.fromiter(goals.keys(), dtype=np.int64, count=len(goals))
-        totals = dist[goal_states] + np.fromiter(goals.values(), dtype=float, count=len(goals))
-        best = int(np.argmin(totals))
+        goal_costs = np.fromiter(goals.values(), dtype=float, count=len(goals))
+        limits = [math.inf]
+        if goal_lat_deg is not None and goal_lon_deg is not None:
+            lower = min(cost + self.heuristic_m(state, goal_lat_deg, goal_lon_deg) for state, cost in starts.items())
+            # street networks rarely make a walker go more than twice the straight-line distance
+            limits = [SEARCH_BOUND_FACTOR * lower + SEARCH_BOUND_MARGIN_M, math.inf]
+        for limit in limits:
+            self.searches_run += 1
+            dist, pred = csgraph_dijkstra(matrix, directed=True, indices=n, return_predecessors=True, limit=limit)
+            totals = dist[goal_states] + goal_costs
+            best = int(np.argmin(totals))
+            if totals[best] <= limit:
+                break
         if not math.isfinite(totals[best]):
             return None
         path = [int(goal_states[best])]

@@ -67,3 +67,18 @@ def test_way_factors_prefer_footways_and_sidewalks():
 def test_weights_that_would_undercut_distance_are_refused(bad):
     with pytest.raises(ValueError):
         WalkabilityWeights(**bad)
+
+
+def test_bounded_dijkstra_widens_its_search_for_a_long_detour():
+    """Two points 100 m apart whose direct arc is closed: the only way round is ~10 km, far past the first bound."""
+    lat = np.array([57.15, 57.1509, 57.20])
+    lon = np.array([-2.10, -2.10, -2.10])
+    graph = CsrSearchGraph(3, np.array([0, 0, 2]), np.array([1, 2, 1]), np.array([100.0, 5600.0, 5500.0]), lat, lon)
+    graph.set_arc_weights([0], [math.inf])
+    result = graph.dijkstra([(0, 0.0)], [(1, 0.0)], goal_lat_deg=57.1509, goal_lon_deg=-2.10)
+    assert result.states == [0, 2, 1] and result.cost == pytest.approx(11100.0)
+    assert graph.searches_run == 2, "the first, bounded run must have been widened"
+    assert graph.astar([(0, 0.0)], [(1, 0.0)], 57.1509, -2.10).cost == pytest.approx(11100.0)
+    # a final cost that pushes the best goal past the bound must not hide a cheaper goal outside the ball
+    near_but_costly = graph.dijkstra([(0, 0.0)], [(1, 0.0), (2, 0.0)], goal_lat_deg=57.1509, goal_lon_deg=-2.10)
+    assert near_but_costly.states == [0, 2] and near_but_costly.cost == pytest.approx(5600.0)
