@@ -117,7 +117,7 @@ class Navigator:
     def _takeoff_limits(self) -> MotionLimits:
         lim = self._limits()
         return MotionLimits(lim.horizontal_speed_m_s, self.params["MPC_TKO_SPEED"], lim.down_speed_m_s,
-                            lim.horizontal_accel_m_s2, 1.0, lim.down_accel_m_s2, 1.0)
+                            lim.horizontal_accel_m_s2, 0.5, lim.down_accel_m_s2, 0.5)
 
     # --- mode entry -------------------------------------------------------------------------
     def activate(self, mode: FlightMode, status: VehicleStatus, position: np.ndarray, velocity: np.ndarray, yaw_rad: float) -> None:
@@ -361,7 +361,7 @@ class Navigator:
         if elapsed >= 0.0 and status.landed_state == LANDED_ON_GROUND and status.time_s - status.takeoff_started_s >= 1.7:
             status.landed_state = LANDED_TAKEOFF
             status.announce(SEVERITY_INFO, "Takeoff detected")
-        if elapsed < ramp * 0.95:
+        if elapsed < ramp * 0.85:
             # The ramp: thrust comes up from idle; the vehicle stays on the ground until near its end.
             return TrajectorySetpoint(position_ned_m=np.array([position[0], position[1], math.nan]),
                                       velocity_ned_m_s=np.array([math.nan, math.nan, 0.3]), yaw_rad=yaw_rad)
