@@ -15,7 +15,8 @@ and the same figures, computed the same way as the PX4 baseline in
 * time back within 0.5 m after the 90 deg turn: from the start of the VIP's
   turn until the horizontal error to the follow point (target distance
   behind the VIP along its true heading) stays below 0.5 m for 2 s;
-* band: share of samples whose (d, h') lies in the camera band; in image:
+* band: share of samples whose (d, h') lies in the camera band (d = the
+  horizontal range to the VIP, as the camera faces the VIP); in image:
   share of samples in which the VIP's head and the 2/3-body point both
   project inside the image (``CameraModel.project``).
 
@@ -258,8 +259,8 @@ def follow_metrics(log: RunLog, legs: list, settle_s: float = 10.0, camera: Came
     mj = m[1:]
     follow_pt = log.vip_p[:, :2] - log.target_distance_m * head
     fp_err = np.linalg.norm(log.drone_p[:, :2] - follow_pt, axis=1)
-    # band and image
-    d_along = -np.sum(rel * head, axis=1)
+    # band and image: the camera faces the VIP, so the band's d is the horizontal range
+    d_along = dist
     hp = height - cfg.vip.height_m
     speed = np.linalg.norm(log.vip_v[:, :2], axis=1)
     in_band = np.zeros(len(log.t), dtype=bool)

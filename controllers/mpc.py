@@ -73,7 +73,7 @@ class MpcConfig:
     max_jerk_z_m_s3: float = 1.3
     max_yaw_rate_rad_s: float = math.radians(45.0)
     max_yaw_accel_rad_s2: float = math.radians(60.0)
-    max_lateral_offset_m: float = 1.5
+    max_lateral_offset_m: float = 4.0
     vip_keep_out_radius_m: float = 2.0
     max_obstacles: int = 4
     weight_position_xy: float = 1.0
@@ -82,6 +82,7 @@ class MpcConfig:
     weight_terminal_velocity: float = 4.0
     weight_terminal_accel: float = 4.0
     weight_terminal_yaw_rate: float = 20.0
+    weight_range: float = 3.0
     weight_velocity_match: float = 0.6
     weight_accel: float = 0.3
     weight_jerk: float = 0.5
@@ -90,6 +91,7 @@ class MpcConfig:
     weight_yaw_accel: float = 0.2
     weight_slack_l1: float = 200.0
     weight_slack_l2: float = 2000.0
+    weight_safety_slack_l1: float = 2000.0
     qp_solver: str = "osqp"
     osqp_max_iter: int = 4000
     osqp_eps: float = 1e-4
@@ -206,8 +208,9 @@ class MpcFollower:
         n_circ = 1 + m_obs
         circ_normal = ca.SX.sym("circ_normal", 2, n * n_circ)  # per step, per circle
         circ_rhs = ca.SX.sym("circ_rhs", n * n_circ)  # normal . centre + radius
+        range_dir = ca.SX.sym("range_dir", 2, n)  # unit VIP -> drone, from the previous plan
         params = [x0, u_prev, vip_p, vip_v, head, target, vip_h, ca.vec(band_a), band_b, lat_max, yaw_ref,
-                  ca.vec(circ_normal), circ_rhs]
+                  ca.vec(circ_normal), circ_rhs, ca.vec(range_dir)]
         self._param_sizes = [int(p.numel()) for p in params]
         p_all = ca.vertcat(*params)
 
@@ -252,7 +255,9 @@ class MpcFollower:
             vip_k = vip_p + vip_v * t_k
             pk, vk = xk[0:3], xk[3:6]
             rel = vip_k[0:2] - pk[0:2]
-            d_k = ca.dot(head, rel)
+            # horizontal range to the VIP, linearised along the previous plan's direction
+            # (a projection: exact at the linearisation point, a lower bound elsewhere)
+            d_k = -ca.dot(range_dir[:, k], rel)
             hp_k = (vip_k[2] - pk[2]) - vip_h
             lat_k = -ca.dot(normal_lat, rel)  # drone's offset to the VIP's right
             # reference: the target point, moving with the VIP
@@ -260,6 +265,7 @@ class MpcFollower:
             ref_z = vip_k[2] - vip_h - target[1]
             w_end = cfg.weight_terminal if k == n - 1 else 1.0
             cost += w_end * (cfg.weight_position_xy * ca.sumsqr(pk[0:2] - ref_xy) + cfg.weight_position_z * (pk[2] - ref_z) ** 2)
+            cost += w_end * cfg.weight_range * (d_k - target[0]) ** 2
             cost += cfg.weight_velocity_match * ca.sumsqr(vk - vip_v)
             ak = xk[6:9]
             if k == n - 1:  # end the plan settled: moving with the VIP, not accelerating
@@ -306,7 +312,12 @@ class MpcFollower:
                 ub_ineq.append(inf)
             x_prev, u_last = xk, uk
         all_slack = ca.vertcat(s_band, s_lat, s_vel, s_acc, s_yaw, s_circ)
+        # Exact (L1) penalties: the dynamic limits and the keep-out circles (collisions) weigh far
+        # more than the wishes (band, lateral offset), so they are met whenever they can be; a
+        # small L2 term keeps the QP strictly convex.
+        dyn_slack = ca.vertcat(s_vel, s_acc, s_yaw, s_circ)
         cost += cfg.weight_slack_l1 * ca.sum1(all_slack) + cfg.weight_slack_l2 * ca.sumsqr(all_slack)
+        cost += cfg.weight_safety_slack_l1 * ca.sum1(dyn_slack)
         # slacks >= 0
         g_ineq.append(all_slack)
         n_sl = int(all_slack.numel())
@@ -323,10 +334,12 @@ class MpcFollower:
         a_mat = ca.jacobian(g_all, z)
         g_at_zero = ca.substitute(g_all, z, zero)
         grad_at_zero = ca.substitute(grad, z, zero)
-        if ca.depends_on(hess, p_all) or ca.depends_on(hess, z):
-            raise AssertionError("the Hessian must be constant (a QP with fixed weights)")
-        self._hess = ca.DM(ca.Function("h", [p_all], [hess])(ca.DM.zeros(p_all.numel())))
-        self._qp_data = ca.Function("qp_data", [p_all], [grad_at_zero, a_mat, lb - g_at_zero, ub - g_at_zero])
+        if ca.depends_on(hess, z):
+            raise AssertionError("the cost must be quadratic in the decision variables")
+        # The Hessian depends on the range directions (a parameter), so it is evaluated per solve
+        # with a fixed sparsity, like the constraint matrix.
+        self._qp_data = ca.Function("qp_data", [p_all], [hess, grad_at_zero, a_mat, lb - g_at_zero, ub - g_at_zero])
+        self._hess_sparsity = hess.sparsity()
         self._a_sparsity = a_mat.sparsity()
         if cfg.qp_solver == "osqp":
             opts = {
@@ -342,7 +355,7 @@ class MpcFollower:
             opts = {"error_on_fail": False}
             if cfg.qp_solver in ("qrqp", "qpoases"):
                 opts["print_iter" if cfg.qp_solver == "qrqp" else "printLevel"] = False if cfg.qp_solver == "qrqp" else "none"
-        self._solver = ca.conic("mpc", cfg.qp_solver, {"h": self._hess.sparsity(), "a": self._a_sparsity}, opts)
+        self._solver = ca.conic("mpc", cfg.qp_solver, {"h": self._hess_sparsity, "a": self._a_sparsity}, opts)
         self._n_circ = n_circ
         self._z_warm: np.ndarray | None = None
         self._lam_a: np.ndarray | None = None
@@ -430,6 +443,12 @@ class MpcFollower:
             normals[:, idx] = unit.T
             rhs[idx] = np.sum(unit * c_k, axis=1) + radius
 
+        # range directions (VIP -> drone) about the linearisation point; behind the VIP if too close
+        away = lin_k[:, 0:2] - vip_k[:, 0:2]
+        dist = np.linalg.norm(away, axis=1)
+        away[dist < 0.5] = -head
+        range_dir = (away / np.linalg.norm(away, axis=1, keepdims=True)).T
+
         # yaw references: bearing from the linearisation point to the VIP, unwrapped near current yaw
         rel = vip_k[:, 0:2] - lin_k[:, 0:2]
         bearing = np.arctan2(rel[:, 1], rel[:, 0])
@@ -443,10 +462,10 @@ class MpcFollower:
 
         p_vec = np.concatenate([
             x0, self._u_prev, vip_p, vip_v, head, target, [inp.vip_height_m], band_a.reshape(-1, order="F"), band_b,
-            [cfg.max_lateral_offset_m], yaw_ref, normals.reshape(-1, order="F"), rhs,
+            [cfg.max_lateral_offset_m], yaw_ref, normals.reshape(-1, order="F"), rhs, range_dir.reshape(-1, order="F"),
         ])
-        grad, a_mat, lba, uba = self._qp_data(p_vec)
-        args = {"h": self._hess, "g": grad, "a": a_mat, "lba": lba, "uba": uba}
+        hess, grad, a_mat, lba, uba = self._qp_data(p_vec)
+        args = {"h": hess, "g": grad, "a": a_mat, "lba": lba, "uba": uba}
         if self._z_warm is not None:
             args["x0"] = self._shifted_warm_start(x0)
             if self._lam_a is not None:
@@ -461,6 +480,7 @@ class MpcFollower:
         if not ok and not (np.all(np.isfinite(zsol)) and "inaccurate" in status_text):
             return self._fallback_from_failure(inp, f"OSQP: {status_text}", t_start)
         xs, us = self._unpack(zsol, x0)
+        xs, us = self._exact_rollout(x0, us)
         max_slack = {name: float(max(0.0, np.max(zsol[sl]))) for name, sl in self._slack_slices.items()}
         self._z_warm = zsol
         self._lam_a = np.asarray(sol["lam_a"]).ravel()
@@ -475,6 +495,24 @@ class MpcFollower:
         result._step_s = dt
         self._last_result = result
         return result
+
+    def _exact_rollout(self, x0: np.ndarray, us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Clip the inputs into their hard bounds (OSQP meets them only to its tolerance) and
+        re-integrate the model, so the plan is exactly dynamically consistent and within limits."""
+        cfg, dt = self.config, self.config.step_s
+        lim = np.array([cfg.max_jerk_xy_m_s3, cfg.max_jerk_xy_m_s3, cfg.max_jerk_z_m_s3, cfg.max_yaw_accel_rad_s2])
+        us = np.clip(us, -lim, lim)
+        xs = np.empty((len(us) + 1, len(x0)))
+        xs[0] = x0
+        for k, u in enumerate(us):
+            p, v, a, yaw, yr = xs[k, 0:3], xs[k, 3:6], xs[k, 6:9], xs[k, 9], xs[k, 10]
+            j, ya = u[0:3], u[3]
+            xs[k + 1, 0:3] = p + v * dt + a * dt**2 / 2 + j * dt**3 / 6
+            xs[k + 1, 3:6] = v + a * dt + j * dt**2 / 2
+            xs[k + 1, 6:9] = a + j * dt
+            xs[k + 1, 9] = yaw + yr * dt + ya * dt**2 / 2
+            xs[k + 1, 10] = yr + ya * dt
+        return xs, us
 
     def _shifted_warm_start(self, x0: np.ndarray) -> np.ndarray:
         """Previous solution shifted one step (last step repeated): the usual MPC warm start."""
