@@ -181,6 +181,7 @@ class MockAutopilot:
         self._est_pos = np.zeros(3)
         self._est_vel = np.zeros(3)
         self._origin_sent = False
+        self._boot_param_pushed = False
         self._statustext_id = 0
         self._reached_resend_s = math.nan
         self._endpoints: list[_LinkEndpoint] = []
@@ -349,6 +350,12 @@ class MockAutopilot:
         """GPS fix, EKF origin, home, "Ready for takeoff!" as PX4 SITL does in its first seconds."""
         st = self.status
         boot = self.config.boot_time_s
+        if not self._boot_param_pushed and st.time_s >= 0.5:
+            # PX4 pushes one PARAM_VALUE unrequested at boot (baro calibration offset).
+            self._boot_param_pushed = True
+            p = self.params.lookup("CAL_BARO0_OFF")
+            if p is not None:
+                self._broadcast(lambda mav: self._param_msg(mav, p.name, p.value, p.param_type, p.index))
         if not st.gps_ok and not self.faults.gps_lost and st.time_s >= boot * 0.4 and not st.estimator_ok:
             st.gps_ok = True
         if st.gps_ok and not st.estimator_ok and st.time_s >= boot * 0.6:

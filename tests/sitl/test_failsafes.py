@@ -85,11 +85,16 @@ def test_failsafe_return_lands_disarms_and_shows_offboard_again(autopilot_factor
     ap = autopilot_factory(speedup=6.0, estimator_noise_m=0.0)
     stream = _airborne_in_offboard(ap, gcs, until)
     stream.stop()
-    assert until(lambda: ap.snapshot().mode == FlightMode.RTL, 5)
-    assert until(lambda: not ap.snapshot().armed, 60)
+    deadline = time.monotonic() + 60
+    while ap.snapshot().armed and time.monotonic() < deadline:
+        gcs.recv("STATUSTEXT", 0.05)  # keep reading, so the texts are not lost in the socket buffer
     snap = ap.snapshot()
     assert snap.mode == FlightMode.OFFBOARD  # PX4 reverts to the intended mode after the auto-disarm
     assert not snap.failsafe
+    start = [t for t in gcs.texts if t.startswith("RTL: start return at")]
+    assert start, gcs.texts
+    above = float(start[0].split("(")[1].split(" m above")[0])
+    assert above <= 8.0  # cone-limited near home (PX4 SIH: 6 m), not RTL_RETURN_ALT = 30 m
 
 
 def test_gps_loss_in_flight_lands(autopilot_factory, gcs, until):

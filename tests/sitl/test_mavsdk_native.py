@@ -190,3 +190,63 @@ async def test_link_cut_is_seen_by_mavsdk_as_disconnect(autopilot_factory):
     finally:
         mavsdk.destroy()
     assert 2.0 < lost_after < 6.0  # MAVSDK declares a link lost after ~3 s without HEARTBEAT
+
+
+async def _takeoff(system) -> TelemetryAsync:
+    tel = await _ready_to_fly(system)
+    action = ActionAsync(system)
+    await action.arm()
+    await action.takeoff()
+    await _wait(tel.subscribe_position(), lambda p: p.relative_altitude_m > 2.2, 60)
+    return tel
+
+
+async def test_offboard_velocity_control_under_tracks_like_px4_and_stops(autopilot_factory):
+    from mavsdk.plugins.offboard import VelocityNedYaw
+
+    autopilot_factory(speedup=5.0, estimator_noise_m=0.0)
+    mavsdk, system = await _connect()
+    try:
+        tel = await _takeoff(system)
+        offboard = OffboardAsync(system)
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        await offboard.start()
+        await offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
+        start = (await tel.position_velocity_ned()).position.north_m
+        await asyncio.sleep(5.0 / 5)  # 5 s of simulated time
+        moving = await tel.position_velocity_ned()
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        stopped = await _wait(tel.subscribe_velocity_ned(), lambda v: abs(v.north_m_s) < 0.1, 30)
+        end = (await tel.position_velocity_ned()).position.north_m
+        await offboard.stop()
+        await ActionAsync(system).land()
+        await _wait(tel.subscribe_armed(), lambda a: not a, 120)
+    finally:
+        mavsdk.destroy()
+    assert stopped is not None
+    assert 1.5 <= moving.velocity.north_m_s <= 2.0  # PX4 SIH: ~1.72-1.76 m/s after 5 s (drag vs. integrator)
+    assert moving.position.north_m - start > 5.0
+    assert end - moving.position.north_m > 1.0  # it coasts to a stop, as PX4 does (~3 m)
+
+
+async def test_goto_location_flies_there_in_hold(autopilot_factory):
+    autopilot_factory(speedup=6.0, estimator_noise_m=0.0)
+    mavsdk, system = await _connect()
+    try:
+        tel = await _takeoff(system)
+        home = await tel.home()
+        target_lat = home.latitude_deg + 20.0 / 111_111.0
+        await ActionAsync(system).goto_location(target_lat, home.longitude_deg, home.absolute_altitude_m + 5.0, 0.0)
+        pos = await _wait(
+            tel.subscribe_position(),
+            lambda p: abs(p.latitude_deg - target_lat) * 111_111.0 < 0.5 and abs(p.relative_altitude_m - 5.0) < 0.5, 60,
+        )
+        mode = await tel.flight_mode()
+        await ActionAsync(system).return_to_launch()
+        await _wait(tel.subscribe_armed(), lambda a: not a, 180)
+        final = await tel.position()
+    finally:
+        mavsdk.destroy()
+    assert pos is not None
+    assert mode == FlightMode.HOLD
+    assert abs(final.latitude_deg - home.latitude_deg) * 111_111.0 < 1.5
