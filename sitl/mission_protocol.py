@@ -138,6 +138,7 @@ class MissionProtocol:
             return
         item = _to_item(msg)
         if item is None or not (up.mission_type != 0 or mission_item_supported(item)):
+            log.warning("refusing mission upload: infeasible item %s", item or msg)
             self._announce(2, "IGN MISSION_ITEM: Invalid item")
             self._ack(partner, MAV_MISSION_UNSUPPORTED, up.mission_type)
             self._upload = None
@@ -181,11 +182,10 @@ def _to_item(msg: mavlink.MAVLink_message) -> MissionItem | None:
         else:
             x, y = int(msg.x), int(msg.y)
         params = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
-        if not math.isfinite(float(msg.z)):
-            return None
         return MissionItem(
             int(msg.seq), int(msg.frame), int(msg.command), int(msg.current), int(msg.autocontinue),
             *params, x, y, float(msg.z), int(getattr(msg, "mission_type", 0)),
         )
-    except (TypeError, ValueError, OverflowError):
+    except (TypeError, ValueError, OverflowError) as exc:
+        log.warning("undecodable mission item %s: %s", msg, exc)
         return None

@@ -47,15 +47,20 @@ from sitl.status import (
 )
 from sitl.trajectory import AutoTrajectory, MotionLimits
 
-# Supported mission item commands (others are refused at upload, like PX4's feasibility check).
-SUPPORTED_MISSION_COMMANDS = {
-    MAV_CMD_NAV_WAYPOINT,
-    MAV_CMD_NAV_LOITER_UNLIM,
-    MAV_CMD_NAV_RETURN_TO_LAUNCH,
-    MAV_CMD_NAV_LAND,
-    MAV_CMD_NAV_TAKEOFF,
-    MAV_CMD_DO_CHANGE_SPEED,
+MAV_CMD_NAV_LOITER_TURNS = 18
+MAV_CMD_NAV_LOITER_TIME = 19
+MAV_CMD_NAV_LOITER_TO_ALT = 31
+MAV_CMD_NAV_DELAY = 93
+# Items PX4 flies to (a position), beyond NAV_WAYPOINT.
+POSITION_COMMANDS = {MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LOITER_TURNS, MAV_CMD_NAV_LOITER_TIME,
+                     MAV_CMD_NAV_LOITER_TO_ALT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF}
+# "DO" and camera/gimbal items PX4 accepts in a mission; the mock has no payload, so they complete at once.
+PASS_THROUGH_COMMANDS = {
+    MAV_CMD_NAV_DELAY, 177, 183, 189, 195, 197, 201, 205, 206, 214, 1000, 1001, 2000, 2001, 2003, 2004, 2500, 2501,
+    530, 531, 532, 3000,
 }
+# Supported mission item commands (others are refused at upload, like PX4's feasibility check).
+SUPPORTED_MISSION_COMMANDS = POSITION_COMMANDS | PASS_THROUGH_COMMANDS | {MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_DO_CHANGE_SPEED}
 
 
 class Phase(enum.Enum):
@@ -237,7 +242,7 @@ class Navigator:
                 self._mission_cruise_m_s = float(item.param2)
             self._item_reached(status, position)
             return
-        if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH or item.command in PASS_THROUGH_COMMANDS:
             self._item_reached(status, position)
             return
         target = self._item_target(status, item, position)
@@ -299,9 +304,10 @@ class Navigator:
                 self._landing_for_mission = True
             return
         if dist_h <= acc_rad and dist_v <= self.params["NAV_MC_ALT_RAD"]:
-            if item.command == MAV_CMD_NAV_WAYPOINT and item.param1 > 0:
+            hold_s = item.param1 if item.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME) else 0.0
+            if hold_s > 0:
                 if not math.isfinite(self._hold_until_s):
-                    self._hold_until_s = status.time_s + item.param1
+                    self._hold_until_s = status.time_s + hold_s
                     self.trajectory.go_to(target, self._limits())
                 if status.time_s < self._hold_until_s:
                     return
@@ -439,7 +445,7 @@ def mission_item_supported(item: MissionItem) -> bool:
         return False
     if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH and item.frame != MAV_FRAME_MISSION:
         return False
-    if item.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_UNLIM):
+    if item.command in POSITION_COMMANDS:
         if item.frame not in (0, 3, MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
             return False
         if not (-900000000 <= item.x <= 900000000 and -1800000000 <= item.y <= 1800000000):

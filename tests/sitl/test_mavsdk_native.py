@@ -250,3 +250,31 @@ async def test_goto_location_flies_there_in_hold(autopilot_factory):
     assert pos is not None
     assert mode == FlightMode.HOLD
     assert abs(final.latitude_deg - home.latitude_deg) * 111_111.0 < 1.5
+
+
+async def test_mavsdk_mission_plugin_with_return_after_mission(autopilot_factory):
+    from mavsdk.asyncio.plugins.mission import MissionAsync
+    from mavsdk.plugins.mission import MissionItem, MissionPlan
+
+    ap = autopilot_factory(speedup=8.0, estimator_noise_m=0.0)
+    mavsdk, system = await _connect()
+    try:
+        tel = await _ready_to_fly(system)
+        home = await tel.home()
+        mission = MissionAsync(system)
+        d = 25.0 / 111_111.0
+
+        def wp(lat, lon):
+            return MissionItem(lat, lon, 8.0, 5.0, True, math.nan, math.nan, MissionItem.CameraAction.NONE,
+                               math.nan, math.nan, math.nan, math.nan, math.nan, MissionItem.VehicleAction.NONE)
+
+        plan = MissionPlan([wp(home.latitude_deg + d, home.longitude_deg), wp(home.latitude_deg + d, home.longitude_deg + d)])
+        await mission.set_return_to_launch_after_mission(True)
+        await mission.upload_mission(plan)
+        await ActionAsync(system).arm()
+        await mission.start_mission()
+        await _wait(mission.subscribe_mission_progress(), lambda p: p.current == p.total and p.total > 0, 120)
+        await _wait(tel.subscribe_armed(), lambda a: not a, 240)
+    finally:
+        mavsdk.destroy()
+    assert math.hypot(*ap.snapshot().position_ned_m[:2]) < 2.0
