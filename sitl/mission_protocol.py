@@ -12,7 +12,6 @@ Invalid item"), and retries a request that got no answer.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
