@@ -199,6 +199,7 @@ class SetpointSmoother:
         self._yaw.inp.control_interface = ControlInterface.Velocity
         self.yaw_gain_1_s = 1.5
         self._time_s = 0.0
+        self._yaw_goal: tuple[float, float, float] | None = None
         self._initialised = False
 
     @property
@@ -230,6 +231,7 @@ class SetpointSmoother:
                         np.asarray(acceleration_ned_m_s2, float))
         self._yaw.reset(np.array([yaw_rad], float), np.array([yaw_rate_rad_s], float), np.zeros(1))
         self._time_s = float(time_s)
+        self._yaw_goal = None
         self._initialised = True
 
     def set_target(self, position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray, acceleration_ned_m_s2: np.ndarray,
@@ -241,7 +243,9 @@ class SetpointSmoother:
         the stream's yaw; ``arrive_in_s`` sets Ruckig's minimum duration so
         the stream follows the MPC plan's timing instead of racing ahead.
         Yaw goes through Ruckig's velocity interface: target rate =
-        ``yaw_rate_rad_s`` + ``yaw_gain_1_s`` x (yaw error), clipped.
+        ``yaw_rate_rad_s`` + a braking-curve correction on the yaw error,
+        recomputed every period (see ``_update_yaw_rate_target``); with
+        ``yaw_gain_1_s = 0`` the rate is passed as is (the MPC closes the loop).
         """
         if not self._initialised:
             raise RuntimeError("call reset() before set_target()")
@@ -252,16 +256,32 @@ class SetpointSmoother:
         self._xyz.set_target(np.asarray(position_ned_m, float), np.asarray(velocity_ned_m_s, float),
                              np.asarray(acceleration_ned_m_s2, float), arrive)
         yaw_now = float(self._yaw.inp.current_position[0])
-        yaw_error = math.remainder(float(yaw_rad) - yaw_now, 2 * math.pi)
-        rate = float(yaw_rate_rad_s) + self.yaw_gain_1_s * yaw_error
-        self._yaw.set_target(np.array([yaw_now + yaw_error]), np.array([rate]), np.zeros(1), None)
+        self._yaw_goal = (yaw_now + math.remainder(float(yaw_rad) - yaw_now, 2 * math.pi), float(yaw_rate_rad_s), self._time_s)
+        self._update_yaw_rate_target()
         return True
+
+    def _update_yaw_rate_target(self) -> None:
+        """Rate target = goal rate + a braking-curve correction towards the (moving) goal yaw.
+
+        The correction is min(k |e|, 0.8 sqrt(2 a_max |e|)): the square-root branch is the
+        rate from which the yaw can still stop at the goal, so the stream never overshoots.
+        """
+        if self._yaw_goal is None:
+            return
+        goal, rate, t_set = self._yaw_goal
+        yaw_now = float(self._yaw.inp.current_position[0])
+        err = goal + rate * (self._time_s - t_set) - yaw_now
+        corr = math.copysign(min(self.yaw_gain_1_s * abs(err),
+                                 0.8 * math.sqrt(2.0 * self.limits.max_yaw_accel_rad_s2 * abs(err))), err)
+        self._yaw.set_target(np.array([goal]), np.array([rate + corr]), np.zeros(1), None)
 
     def step(self) -> Setpoint:
         """Advance one period and return the setpoint for the new time (always finite)."""
         if not self._initialised:
             raise RuntimeError("call reset() before step()")
         self._xyz.step()
+        if self.yaw_gain_1_s > 0.0:
+            self._update_yaw_rate_target()
         self._yaw.step()
         self._time_s += self.period_s
         p, v, a = self.state

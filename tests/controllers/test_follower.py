@@ -1,0 +1,148 @@
+"""The follow loop in closed loop with the simulated PX4 vehicle and a walking VIP (simulated time)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from controllers.evaluation import PX4_FOLLOW_ME_10HZ, follow_metrics, plot_runs, run_closed_loop
+from controllers.follower import APPROACH, FOLLOW, STOP, VIP_LOST, Follower, FollowerConfig, VehicleKinematics
+from sitl.walker import Stop, Turn, Walk, px4_followme_walk
+
+FIGURES = ["distance_rms_m", "distance_min_m", "distance_max_m", "height_rms_m", "behind_angle_rms_deg",
+           "behind_angle_max_deg", "yaw_error_rms_deg", "yaw_error_max_deg", "jerk_rms_m_s3", "jerk_peak_m_s3",
+           "time_back_after_turn_s", "in_band_share", "vip_in_image_share"]
+
+
+def _table(rows: dict[str, dict[str, float]]) -> str:
+    names = list(rows)
+    lines = [f"{'figure':26s}" + "".join(f"{n:>14s}" for n in names)]
+    for f in FIGURES:
+        lines.append(f"{f:26s}" + "".join(f"{rows[n].get(f, float('nan')):14.2f}" for n in names))
+    return "\n".join(lines)
+
+
+@pytest.fixture(scope="module")
+def walk_runs(tmp_path_factory):
+    """The PX4 Follow-Me walk, followed by the MPC follower (band target) and the PD baseline."""
+    legs = px4_followme_walk()
+    cfg = FollowerConfig()
+    mpc = run_closed_loop("mpc", legs, seed=0, config=cfg)
+    pd = run_closed_loop("pd", legs, seed=0, config=cfg)
+    m_mpc, m_pd = follow_metrics(mpc, legs, config=cfg), follow_metrics(pd, legs, config=cfg)
+    out = tmp_path_factory.mktemp("follow")
+    plot_runs([mpc, pd], [m_mpc, m_pd], str(out / "closed_loop.png"), "MPC follower vs PD baseline (band target)")
+    (out / "closed_loop.json").write_text(json.dumps({"mpc": m_mpc, "pd": m_pd}, indent=2))
+    print("\nclosed loop, band target d=%.2f m h=%.2f m (figures after 10 s):" % (mpc.target_distance_m, mpc.target_height_m))
+    print(_table({"mpc": m_mpc, "pd (baseline)": m_pd, "px4 10 Hz*": PX4_FOLLOW_ME_10HZ}))
+    print("* PX4 Follow-Me on real SITL at 5 m / 5 m (px4-facts.md); PNG and JSON in", out)
+    return mpc, pd, m_mpc, m_pd, out
+
+
+def test_after_settling_the_drone_stays_in_the_band_and_sees_the_vip(walk_runs):
+    mpc, _pd, m, _mpd, _out = walk_runs
+    assert m["in_band_share"] >= 0.95
+    assert m["vip_in_image_share"] >= 0.99
+    assert mpc.mpc_statuses.get("solved", 0) >= 0.98 * sum(mpc.mpc_statuses.values())
+    assert np.all(np.isfinite(mpc.setpoint_a)) and np.all(np.isfinite(mpc.setpoint_v))
+    assert FOLLOW in mpc.states
+
+
+def test_mpc_is_smoother_and_closer_than_the_pd_baseline(walk_runs):
+    _mpc, _pd, m, mpd, out = walk_runs
+    assert m["jerk_rms_m_s3"] < 0.5 * mpd["jerk_rms_m_s3"]
+    assert m["jerk_peak_m_s3"] < mpd["jerk_peak_m_s3"]
+    assert m["distance_rms_m"] < mpd["distance_rms_m"]
+    assert (out / "closed_loop.png").stat().st_size > 20_000
+
+
+def test_the_setpoint_stream_respects_the_follower_limits(walk_runs):
+    mpc, *_ = walk_runs
+    lim = Follower(FollowerConfig()).limits
+    jerk = np.diff(mpc.setpoint_a, axis=0) / np.diff(mpc.t)[:, None]
+    assert np.linalg.norm(jerk[:, :2], axis=1).max() <= lim.max_jerk_xy_m_s3 + 1e-6
+    assert np.linalg.norm(mpc.setpoint_a[:, :2], axis=1).max() <= lim.max_accel_xy_m_s2 + 1e-6
+    assert np.linalg.norm(mpc.setpoint_v[:, :2], axis=1).max() <= lim.max_speed_xy_m_s + 1e-6
+
+
+def test_approach_keeps_clear_of_the_vip(walk_runs):
+    mpc, *_ = walk_runs
+    assert mpc.states[0] == APPROACH
+    horizontal = np.linalg.norm(mpc.drone_p[:, :2] - mpc.vip_p[:, :2], axis=1)
+    assert horizontal.min() > 2.0  # PX4 Follow-Me passes within ~1 m on activation
+    assert np.linalg.norm(mpc.drone_v[:, :2], axis=1).max() < 4.5  # PX4: 5-6 m/s
+
+
+def test_vip_lost_holds_climbs_reports_and_reacquires():
+    legs = [Walk(45.0, 1.3), Turn(40.0, 30.0, 1.2), Walk(20.0, 1.2)]
+    log = run_closed_loop("mpc", legs, seed=2, drop_fixes=(20.0, 30.0))
+    kinds = [k for _t, k, _m in log.events]
+    assert "vip_lost" in kinds and "vip_reacquired" in kinds
+    t = log.t
+    lost = np.array([s == VIP_LOST for s in log.states])
+    assert lost.any()
+    t_lost = t[lost]
+    assert 23.0 - 0.1 <= t_lost[0] <= 23.0 + 0.2  # 3 s without a fix
+    i0, i1 = np.flatnonzero(lost)[0], np.flatnonzero(lost)[-1]
+    climb = log.drone_p[i0, 2] - log.drone_p[i1, 2]
+    assert climb > 1.5
+    assert np.linalg.norm(log.drone_v[i1, :2]) < 0.3  # holding
+    after = log.states[i1 + 1:]
+    assert APPROACH in after and FOLLOW in after
+
+
+def test_stop_brakes_and_holds():
+    from sitl.simulated_vehicle import SimulatedVehicle, TrajectorySetpoint
+    from sitl.walker import Walker
+
+    cfg = FollowerConfig()
+    walker = Walker([Walk(60.0, 1.3)], seed=3)
+    veh = SimulatedVehicle(seed=3)
+    veh.reset(position_ned_m=np.array([-7.0, 0.0, -5.3]), yaw_rad=0.0, in_air=True)
+    f = Follower(cfg)
+    t = 0.0
+    for i in range(int(30 / 0.02)):
+        if i % 5 == 0:
+            f.observe_vip(t, walker.state.position_ned_m)
+        if abs(t - 20.0) < 1e-6:
+            f.stop(t)
+        s = veh.state
+        sp = f.step(t, VehicleKinematics(t, s.position_ned_m, s.velocity_ned_m_s, s.yaw_rad))
+        veh.set_setpoint(TrajectorySetpoint(sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2, sp.yaw_rad, sp.yaw_rate_rad_s))
+        veh.step(0.02)
+        walker.step(0.02)
+        t += 0.02
+    assert f.state == STOP
+    assert np.linalg.norm(veh.state.velocity_ned_m_s) < 0.1
+
+
+def test_bad_fixes_are_rejected_and_reported():
+    f = Follower(FollowerConfig())
+    veh = VehicleKinematics(0.0, np.array([-7.0, 0.0, -5.0]), np.zeros(3), 0.0)
+    assert f.observe_vip(0.0, np.zeros(3))
+    assert not f.observe_vip(0.1, np.array([np.nan, 0.0, 0.0]))
+    assert not f.observe_vip(0.2, np.array([500.0, 0.0, 0.0]))  # a 500 m jump in 0.1 s
+    sp = f.step(0.2, veh)
+    assert np.all(np.isfinite(sp.position_ned_m)) and math.isfinite(sp.yaw_rad)
+    assert [e.kind for e in f.events].count("bad_fix") == 2
+
+
+def test_a_target_outside_the_band_is_moved_into_it_and_reported():
+    f = Follower(FollowerConfig(target_distance_m=0.5, target_height_m=1.0))
+    assert f.nominal_band.margin_m(f.target_distance_m, f.target_height_above_head_m) >= 0.3 - 1e-6
+    f.start(VehicleKinematics(0.0, np.array([0.0, 0.0, -5.0]), np.zeros(3), 0.0))
+    assert any(k == "target_adjusted" for _t, k, _m in [(e.time_s, e.kind, e.message) for e in f.events])
+
+
+def test_noisy_fixes_do_not_pass_into_the_motion():
+    """PX4 Follow-Me with 10 Hz fixes and 1 m noise: jerk RMS/peak 4.2/12.3 m/s^3 (x6 the clean run)."""
+    legs = [Walk(30.0, 1.3), Turn(90.0, 45.0, 1.2), Walk(20.0, 1.3), Stop(5.0), Walk(10.0, 1.2)]
+    cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
+    log = run_closed_loop("mpc", legs, seed=4, vip_rate_hz=10.0, vip_noise_m=1.0, config=cfg)
+    m = follow_metrics(log, legs, config=cfg)
+    print("\n10 Hz fixes with 1 m noise:", json.dumps({k: round(m[k], 2) for k in FIGURES}))
+    assert m["jerk_rms_m_s3"] < 1.5 and m["jerk_peak_m_s3"] < 4.0
+    assert m["vip_in_image_share"] >= 0.85
