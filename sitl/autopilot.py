@@ -175,6 +175,7 @@ class MockAutopilot:
         self._geofence: list = []
         self._rally: list = []
         self._offboard_sp: TrajectorySetpoint | None = None
+        self._offboard_attitude: tuple[float, float, float, float] | None = None
         self._offboard_ignored = 0
         self._offboard_warned_s = -math.inf
         self._last_setpoint = TrajectorySetpoint()
@@ -337,9 +338,13 @@ class MockAutopilot:
         setpoint = self._current_setpoint()
         self._last_setpoint = setpoint
         if st.armed:
-            if self.navigator.phase == Phase.SPOOLUP or (st.landed_state == LANDED_ON_GROUND and truth.on_ground and not self._climb_commanded(setpoint)):
+            if st.nav_mode == FlightMode.OFFBOARD and self._offboard_attitude is not None:
+                self.vehicle.attitude_step(dt, *self._offboard_attitude)
+            elif self.navigator.phase == Phase.SPOOLUP or (st.landed_state == LANDED_ON_GROUND and truth.on_ground and not self._climb_commanded(setpoint)):
                 self.vehicle.controller.reset()  # PX4 holds the integrators at zero while landed
-            self.vehicle.physics_step(dt, setpoint)
+                self.vehicle.physics_step(dt, setpoint)
+            else:
+                self.vehicle.physics_step(dt, setpoint)
         else:
             self.vehicle.model.step(dt, np.zeros(3), 0.0, armed=False)
             self.vehicle.controller.reset()
@@ -567,6 +572,10 @@ class MockAutopilot:
             out = self.vehicle.last_output
             thrust = float(np.linalg.norm(out.thrust_accel_ned_m_s2)) / self.vehicle.model.airframe.max_thrust_accel_m_s2 if (out and st.armed) else 0.0
             return messages.attitude_target(mav, self._boot_ms(), roll, pitch, yaw, thrust)
+        if name == "DISTANCE_SENSOR":
+            return messages.distance_sensor(mav, self._boot_ms(), -truth.position_ned_m[2])
+        if name == "SCALED_PRESSURE":
+            return messages.scaled_pressure(mav, self._boot_ms(), alt_amsl)
         if name == "ESTIMATOR_STATUS":
             return messages.estimator_status(mav, self._time_us(), st.estimator_ok)
         if name == "TIMESYNC":
@@ -629,6 +638,8 @@ class MockAutopilot:
             self._handle_setpoint_local(msg)
         elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
             self._handle_setpoint_global(msg)
+        elif kind == "SET_ATTITUDE_TARGET":
+            self._handle_attitude_target(msg)
         elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             self._handle_param(ep, msg)
         elif kind == "TIMESYNC":
@@ -832,6 +843,7 @@ class MockAutopilot:
         if not sp.has_motion_part():
             return  # yaw-only is not a sign of life (mavlink_receiver.cpp)
         self._offboard_sp = sp
+        self._offboard_attitude = None
         self.commander.last_offboard_setpoint_s = self.status.time_s
         self.status.offboard_signal = True
 
@@ -864,6 +876,23 @@ class MockAutopilot:
             if math.isfinite(yaw):
                 yaw = wrap_pi(yaw + heading)
         self._accept_setpoint(TrajectorySetpoint(pos, vel, acc, yaw, yaw_rate))
+
+    def _handle_attitude_target(self, msg: mavlink.MAVLink_message) -> None:
+        """SET_ATTITUDE_TARGET: attitude (quaternion) + normalised thrust, as PX4 offboard accepts it."""
+        q = [float(v) for v in msg.q]
+        thrust = float(msg.thrust)
+        if not (all(math.isfinite(v) for v in q) and math.isfinite(thrust)):
+            self._reject_setpoint("non-finite attitude or thrust")
+            return
+        norm = math.sqrt(sum(v * v for v in q))
+        if not 0.5 < norm < 1.5 or not 0.0 <= thrust <= 1.0:
+            self._reject_setpoint("attitude quaternion or thrust out of range")
+            return
+        roll, pitch, yaw = messages.quaternion_to_euler([v / norm for v in q])
+        self._offboard_attitude = (roll, pitch, yaw, thrust)
+        self._offboard_sp = None
+        self.commander.last_offboard_setpoint_s = self.status.time_s
+        self.status.offboard_signal = True
 
     def _handle_setpoint_global(self, msg: mavlink.MAVLink_message) -> None:
         mask = int(msg.type_mask)

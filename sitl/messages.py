@@ -194,3 +194,22 @@ def statustext_chunks(mav: mavlink.MAVLink, severity: int, text: str, text_id: i
         return [mav.statustext_encode(severity, data, 0, 0)]
     chunks = [data[i:i + 50] for i in range(0, len(data), 50)]
     return [mav.statustext_encode(severity, c, text_id, k) for k, c in enumerate(chunks)]
+
+
+def distance_sensor(mav: mavlink.MAVLink, boot_ms: int, height_m: float) -> mavlink.MAVLink_message:
+    """SIH's downward rangefinder (10 Hz on the API link), 0.1-40 m."""
+    cm = int(round(max(0.1, min(40.0, height_m)) * 100))
+    return mav.distance_sensor_encode(boot_ms, 10, 4000, cm, 0, 0, 25, 0, 0.0, 0.0, [0.0, 0.0, 0.0, 0.0], 0)
+
+
+def scaled_pressure(mav: mavlink.MAVLink, boot_ms: int, alt_amsl: float) -> mavlink.MAVLink_message:
+    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588
+    return mav.scaled_pressure_encode(boot_ms, pressure_hpa, 0.0, 2500, 0)
+
+
+def quaternion_to_euler(q: list[float]) -> tuple[float, float, float]:
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw

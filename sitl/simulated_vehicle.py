@@ -102,6 +102,20 @@ class SimulatedVehicle:
             self._carry_s -= h
             self.physics_step(h, self._setpoint)
 
+    def attitude_step(self, dt_s: float, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float) -> None:
+        """One physics update under an attitude + normalised thrust command (SET_ATTITUDE_TARGET)."""
+        import math as _m
+
+        s = self.model.state
+        total = max(0.0, min(1.0, thrust)) * self.model.airframe.max_thrust_accel_m_s2
+        # Body z axis (thrust along -z) for yaw, then pitch, then roll (ZYX), expressed in NED.
+        cr, sr, cp, sp = _m.cos(roll_rad), _m.sin(roll_rad), _m.cos(pitch_rad), _m.sin(pitch_rad)
+        cy, sy = _m.cos(yaw_rad), _m.sin(yaw_rad)
+        body_z = np.array([cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr])
+        yaw_rate = 2.8 * ((yaw_rad - s.yaw_rad + _m.pi) % (2 * _m.pi) - _m.pi)
+        self.controller.reset()
+        self.model.step(dt_s, -total * body_z, yaw_rate, self.armed)
+
     def physics_step(self, dt_s: float, setpoint: TrajectorySetpoint) -> None:
         """One controller + physics update with an explicit setpoint (used by the mock autopilot)."""
         s = self.model.state

@@ -79,13 +79,13 @@ class TruthState:
         norm = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2])
         if norm < 1e-6:
             return 0.0, 0.0
-        # rotate thrust into the yaw frame
+        # t is the body z axis (scaled): rotate it into the yaw frame, then read ZYX angles off it.
         c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
         fwd = c * t[0] + s * t[1]
         right = -s * t[0] + c * t[1]
         down = t[2]
-        pitch = math.atan2(-fwd, -down) if down < 0 else math.atan2(-fwd, abs(down))
-        roll = math.atan2(right, math.hypot(fwd, down))
+        pitch = math.atan2(fwd, down)  # nose down (negative) when accelerating forward
+        roll = math.atan2(-right, math.hypot(fwd, down))
         return roll, pitch
 
 

@@ -278,3 +278,29 @@ async def test_mavsdk_mission_plugin_with_return_after_mission(autopilot_factory
     finally:
         mavsdk.destroy()
     assert math.hypot(*ap.snapshot().position_ned_m[:2]) < 2.0
+
+
+async def test_offboard_attitude_control_tilts_the_vehicle(autopilot_factory):
+    from mavsdk.plugins.offboard import Attitude
+
+    ap = autopilot_factory(speedup=4.0, estimator_noise_m=0.0)
+    mavsdk, system = await _connect()
+    try:
+        tel = await _takeoff(system)
+        offboard = OffboardAsync(system)
+        await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.5))
+        await offboard.start()
+        north0 = ap.snapshot().position_ned_m[0]
+        await offboard.set_attitude(Attitude(0.0, -10.0, 0.0, 0.52))  # nose down: accelerate north
+        await asyncio.sleep(2.0 / 4)
+        euler = await tel.attitude_euler()
+        moved = ap.snapshot().position_ned_m[0] - north0
+        await offboard.set_position_ned(PositionNedYaw(float(ap.snapshot().position_ned_m[0]), 0.0, -3.0, 0.0))
+        await asyncio.sleep(0.5)
+        await offboard.stop()
+        await ActionAsync(system).land()
+        await _wait(tel.subscribe_armed(), lambda a: not a, 120)
+    finally:
+        mavsdk.destroy()
+    assert euler.pitch_deg == pytest.approx(-10.0, abs=2.0)
+    assert moved > 0.5
