@@ -22,6 +22,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum
 
+from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.plugins.offboard import (
     AccelerationNed,
     OffboardError,
@@ -128,9 +129,10 @@ class OffboardSession:
     one); after the session ended, ``set`` raises :class:`OffboardSessionEnded`.
     """
 
-    def __init__(self, offboard, action, cache: TelemetryCache, link: LinkMonitor | None,
+    def __init__(self, system, action, cache: TelemetryCache, link: LinkMonitor | None,
                  config: OffboardConfig, initial: Setpoint | None = None) -> None:
-        self._offboard = offboard
+        self._system = system
+        self._offboard: OffboardAsync | None = None
         self._action = action
         self._cache = cache
         self._link = link
@@ -223,6 +225,9 @@ class OffboardSession:
             initial = Setpoint(position_ned_m=state.position_ned_m, yaw_rad=yaw)
         await self.set(initial.position_ned_m, initial.velocity_ned_m_s, initial.acceleration_ned_m_s2, initial.yaw_rad)
         started_s = time.monotonic()
+        # A plugin of our own: destroying it is the only way to end MAVSDK's 20 Hz re-send of the
+        # last setpoint without a mode command (which would override a pilot who took over).
+        self._offboard = OffboardAsync(self._system)
         self._stream_task = asyncio.create_task(self._stream(), name="flightstack-offboard-stream")
         try:
             await asyncio.sleep(self.config.prestream_s)
@@ -297,8 +302,18 @@ class OffboardSession:
             log.info("offboard session ended: %s", reason)
         task, self._stream_task = self._stream_task, None
         if task is not None and task is not asyncio.current_task():
-            task.cancel()
-            await asyncio.gather(task, return_exceptions=True)
+            # Let the stream finish its send in flight (a MAVSDK call in an executor thread
+            # cannot be cancelled), then release the plugin.
+            done, _ = await asyncio.wait({task}, timeout=1.0)
+            if not done:
+                task.cancel()
+                await asyncio.gather(task, return_exceptions=True)
+        self._release_plugin()
+
+    def _release_plugin(self) -> None:
+        plugin, self._offboard = self._offboard, None
+        if plugin is not None:
+            plugin.destroy()
 
     def _stop_commanding(self, reason: str) -> None:
         """From the stream task: end without awaiting ourselves."""
@@ -332,6 +347,11 @@ class OffboardSession:
         return sp
 
     async def _stream(self) -> None:
+        await self._stream_loop()
+        if self._ended.is_set():
+            self._release_plugin()  # we stopped commanding: MAVSDK must stop re-sending too
+
+    async def _stream_loop(self) -> None:
         loop = asyncio.get_running_loop()
         period = 1.0 / self.config.rate_hz
         next_s = loop.time()
@@ -348,7 +368,7 @@ class OffboardSession:
                 self._stop_commanding(f"mode changed to {mode.value} (pilot, GCS or failsafe)")
                 return
             sp = self._latest
-            if sp is not None:
+            if sp is not None and self._offboard is not None:
                 sp = self._guard(sp)
                 try:
                     await send_setpoint(self._offboard, sp)

@@ -106,6 +106,21 @@ class TelemetryCache:
             except asyncio.TimeoutError:
                 pass
 
+    async def texts_after(self, since_s: float, timeout_s: float = 0.5) -> list[str]:
+        """Texts since ``since_s``, waiting up to ``timeout_s`` for the first one.
+
+        PX4 sends the STATUSTEXT explaining a refusal right beside the ACK, so
+        an error built the instant the ACK arrives would miss it.
+        """
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while not self.status_texts(since_s) and loop.time() < deadline:
+            try:
+                await asyncio.wait_for(self._changed.wait(), deadline - loop.time())
+            except asyncio.TimeoutError:
+                break
+        return self.status_texts(since_s)
+
     async def states(self) -> AsyncIterator[VehicleState]:
         """Every update as a snapshot (the latest one when the reader is slower)."""
         while True:

@@ -20,7 +20,6 @@ from dataclasses import dataclass, replace
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
-from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.exceptions import MavsdkError
 
@@ -64,7 +63,6 @@ class Vehicle:
         self.mode_timeout_s = mode_timeout_s
         self._telemetry = TelemetryAsync(system)
         self._action = ActionAsync(system)
-        self._offboard = OffboardAsync(system)
         self._mission_raw = MissionRawAsync(system)
         self._cache = TelemetryCache()
         self.link = LinkMonitor(self._cache, link_loss_timeout_s)
@@ -110,7 +108,7 @@ class Vehicle:
         self._closed = True
         await self.link.stop()
         await self._cache.stop()
-        for plugin in (self._telemetry, self._action, self._offboard, self._mission_raw):
+        for plugin in (self._telemetry, self._action, self._mission_raw):
             try:
                 plugin.destroy()
             except Exception:  # destroying twice or after a lost system must not hide the real error
@@ -171,8 +169,8 @@ class Vehicle:
         try:
             await call()
         except MavsdkError as exc:
-            raise CommandRejected(f"{label} refused", result=_result_name(exc),
-                                  status_texts=self._texts_after(since)) from exc
+            texts = await self._cache.texts_after(since - 0.2)
+            raise CommandRejected(f"{label} refused", result=_result_name(exc), status_texts=texts) from exc
         return since
 
     def _texts_after(self, since_s: float) -> list[str]:
@@ -185,11 +183,10 @@ class Vehicle:
         ok = accept or (lambda s: s.flight_mode == target)
         state = await self._cache.wait_for(ok, self.mode_timeout_s)
         if state is None:
-            # PX4's second ACK (the real verdict) arrives just after the first; give its STATUSTEXT a moment.
-            await asyncio.sleep(0.2)
+            texts = await self._cache.texts_after(since - 0.2)
             actual = self.state().flight_mode
             raise ModeChangeRejected(f"{label}: mode stayed {actual.value}", expected=target.value, actual=actual.value,
-                                     status_texts=self._texts_after(since))
+                                     status_texts=texts)
         return state
 
     async def arm(self) -> None:
@@ -261,4 +258,4 @@ class Vehicle:
             changes["rate_hz"] = rate_hz
         if changes:
             cfg = replace(cfg, **changes)
-        return OffboardSession(self._offboard, self._action, self._cache, self.link, cfg, initial)
+        return OffboardSession(self.system, self._action, self._cache, self.link, cfg, initial)

@@ -1,0 +1,120 @@
+"""Vehicle against the mock autopilot over real UDP: connect, health, arm, takeoff, land, refusals."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+from flightstack import (
+    CommandRejected,
+    ConnectionFailed,
+    FlightMode,
+    HealthTimeout,
+    LandedState,
+    ModeChangeRejected,
+    Vehicle,
+)
+
+pytestmark = pytest.mark.timeout(120)
+
+
+def _url(instance: int) -> str:
+    return f"udpin://0.0.0.0:{14540 + instance}"
+
+
+async def test_connect_health_arm_takeoff_land_with_a_coherent_state(sitl):
+    ap, instance = sitl(speedup=5.0)
+    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0)
+    try:
+        state = vehicle.state()
+        assert state.health.global_position_ok and state.health.home_position_ok and state.health.armable
+        assert state.age_s() < 0.5 and state.connected
+        assert state.home.latitude_deg == pytest.approx(47.397742, abs=1e-6)
+        assert state.global_position.valid and state.gps_fix_type == "FIX_3D"
+        assert 0.0 < state.battery_remaining_fraction <= 1.0
+        origin = await vehicle.gps_global_origin()  # PX4 sends it only on change: flightstack asks
+        assert (origin.latitude_deg, origin.longitude_deg) == pytest.approx((47.397742, 8.545594), abs=1e-6)
+
+        await vehicle.arm()
+        assert ap.snapshot().armed
+        flying = await vehicle.takeoff(3.0)
+        assert flying.global_position.relative_altitude_m > 2.6
+        truth = ap.snapshot()
+        assert -truth.position_ned_m[2] == pytest.approx(-flying.position_ned_m[2], abs=0.8)  # estimate vs truth
+        assert vehicle.state().landed_state in (LandedState.IN_AIR, LandedState.TAKING_OFF)
+
+        held = await vehicle.hold()
+        assert held.flight_mode == FlightMode.HOLD
+        landed = await vehicle.land(wait=True)
+        assert not landed.armed
+        assert not ap.snapshot().armed and ap.snapshot().landed_state == 1
+        assert any("Landing detected" in t for t in vehicle.status_texts())
+    finally:
+        await vehicle.close()
+
+
+async def test_connect_without_an_autopilot_fails_with_a_clear_message():
+    t0 = time.monotonic()
+    with pytest.raises(ConnectionFailed, match="no autopilot heard on udpin://0.0.0.0:14579 within 1 s"):
+        await Vehicle.connect("udpin://0.0.0.0:14579", timeout_s=1.0)
+    assert time.monotonic() - t0 < 5.0
+
+
+async def test_bad_url_is_refused_before_mavsdk_sees_it():
+    with pytest.raises(ConnectionFailed, match="unusable connection URL"):
+        await Vehicle.connect("udp:localhost", timeout_s=1.0)
+
+
+async def test_health_timeout_names_what_is_missing(sitl):
+    ap, instance = sitl(speedup=5.0)
+    ap.faults.gps_lost = True
+    with pytest.raises(HealthTimeout) as err:
+        await Vehicle.connect(_url(instance), timeout_s=10.0, health_timeout_s=3.0)
+    assert "global position (GPS fix)" in err.value.missing
+    assert "missing" in str(err.value)
+
+
+async def test_refused_arm_carries_the_autopilots_reason(sitl):
+    ap, instance = sitl(speedup=5.0)
+    ap.faults.gps_lost = True
+    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0, wait_healthy=False)
+    try:
+        await vehicle.wait_for(lambda s: s.heartbeat_age_s() < 1.0, 5.0)
+        with pytest.raises(CommandRejected) as err:
+            await vehicle.arm()
+        assert err.value.result is not None  # MAVSDK's ActionResult name
+        assert any("Arming denied" in t for t in err.value.status_texts), err.value.status_texts
+        assert not ap.snapshot().armed
+    finally:
+        await vehicle.close()
+
+
+async def test_takeoff_needs_arming_and_a_sane_altitude(sitl):
+    ap, instance = sitl(speedup=5.0)
+    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0)
+    try:
+        with pytest.raises(CommandRejected, match="arm"):
+            await vehicle.takeoff(3.0)
+        for bad in (math.nan, -1.0, 500.0):
+            with pytest.raises(CommandRejected, match="takeoff altitude"):
+                await vehicle.takeoff(bad)
+        assert not ap.snapshot().armed
+    finally:
+        await vehicle.close()
+
+
+async def test_a_refused_mode_change_is_caught_although_mavsdk_reports_success(sitl):
+    """PX4's first ACK to DO_SET_MODE is always ACCEPTED; the refusal is only visible in telemetry."""
+    ap, instance = sitl(speedup=5.0)
+    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0, mode_timeout_s=1.5)
+    try:
+        await vehicle.arm()
+        with pytest.raises(ModeChangeRejected) as err:
+            await vehicle.missions.start()  # no mission uploaded: PX4 refuses AUTO.MISSION
+        assert err.value.expected == "MISSION" and err.value.actual != "MISSION"
+        assert any("currently not available" in t for t in err.value.status_texts), err.value.status_texts
+        await vehicle.disarm()
+    finally:
+        await vehicle.close()
