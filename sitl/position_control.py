@@ -106,15 +106,15 @@ class PositionController:
 
     def __init__(self, gains: PositionControlGains | None = None) -> None:
         self.gains = gains or PositionControlGains()
-        self._vel_int = np.zeros(3)
+        self._vel_int = [0.0, 0.0, 0.0]
         self._last_velocity: np.ndarray | None = None
-        self._vel_dot = np.zeros(3)
+        self._vel_dot = [0.0, 0.0, 0.0]
         self._yaw_hold_rad: float | None = None
 
     def reset(self) -> None:
-        self._vel_int[:] = 0.0
+        self._vel_int = [0.0, 0.0, 0.0]
         self._last_velocity = None
-        self._vel_dot[:] = 0.0
+        self._vel_dot = [0.0, 0.0, 0.0]
         self._yaw_hold_rad = None
 
     def update(
@@ -125,56 +125,70 @@ class PositionController:
         velocity_ned_m_s: np.ndarray,
         yaw_rad: float,
     ) -> ControlOutput:
+        # Per-axis scalar arithmetic on purpose: numpy's per-call overhead on 3-vectors would
+        # dominate the mock's CPU use at 200 updates per simulated second.
         g = self.gains
+        isfinite = math.isfinite
         pos_sp, vel_ff, acc_ff = setpoint.arrays()
-        pos = np.asarray(position_ned_m, dtype=float)
-        vel = np.asarray(velocity_ned_m_s, dtype=float)
+        pos = [float(v) for v in position_ned_m]
+        vel = [float(v) for v in velocity_ned_m_s]
+        vel_dot = self._vel_dot
+        last = self._last_velocity
+        if last is not None and dt_s > 0:
+            k = min(1.0, dt_s / 0.05)  # low-pass of the velocity derivative (PX4's vel_dot)
+            for i in range(3):
+                vel_dot[i] += k * ((vel[i] - last[i]) / dt_s - vel_dot[i])
+        self._last_velocity = np.array(vel)
 
-        # Velocity derivative for the D term (low-pass, like PX4's vel_dot).
-        if self._last_velocity is not None and dt_s > 0:
-            raw = (vel - self._last_velocity) / dt_s
-            self._vel_dot += min(1.0, dt_s / 0.05) * (raw - self._vel_dot)
-        self._last_velocity = vel.copy()
-
-        # --- position loop ---------------------------------------------------------------
-        kp = np.array([g.xy_p, g.xy_p, g.z_p])
-        vel_from_pos = np.where(np.isfinite(pos_sp), (pos_sp - pos) * kp, 0.0)
-        vel_sp = vel_from_pos + np.where(np.isfinite(vel_ff), vel_ff, 0.0)
-        controlled_vel = np.isfinite(pos_sp) | np.isfinite(vel_ff)
-        # Horizontal limit: keep the feed-forward, shorten the position part first (ControlMath::constrainXY).
-        vxy = vel_sp[:2]
-        norm = float(np.hypot(*vxy))
+        # --- position loop -------------------------------------------------------------------
+        kp = (g.xy_p, g.xy_p, g.z_p)
+        vel_sp = [0.0, 0.0, 0.0]
+        controlled = [False, False, False]
+        for i in range(3):
+            p_ok, v_ok = isfinite(pos_sp[i]), isfinite(vel_ff[i])
+            vel_sp[i] = ((pos_sp[i] - pos[i]) * kp[i] if p_ok else 0.0) + (float(vel_ff[i]) if v_ok else 0.0)
+            controlled[i] = p_ok or v_ok
+        # Horizontal limit (ControlMath::constrainXY keeps the direction).
+        norm = math.hypot(vel_sp[0], vel_sp[1])
         if norm > g.xy_vel_max_m_s:
-            vel_sp[:2] = vxy * (g.xy_vel_max_m_s / norm)
+            k = g.xy_vel_max_m_s / norm
+            vel_sp[0] *= k
+            vel_sp[1] *= k
         vel_sp[2] = min(max(vel_sp[2], -g.z_vel_max_up_m_s), g.z_vel_max_dn_m_s)
 
-        # --- velocity loop -----------------------------------------------------------------
-        kv = np.array([g.xy_vel_p, g.xy_vel_p, g.z_vel_p])
-        ki = np.array([g.xy_vel_i, g.xy_vel_i, g.z_vel_i])
-        kd = np.array([g.xy_vel_d, g.xy_vel_d, g.z_vel_d])
-        vel_err = np.where(controlled_vel, vel_sp - vel, 0.0)
-        acc_sp = vel_err * kv + self._vel_int - self._vel_dot * kd * controlled_vel
-        acc_sp = acc_sp + np.where(np.isfinite(acc_ff), acc_ff, 0.0)
-        # Axes with no position/velocity/acceleration setpoint: hold zero acceleration.
-        acc_sp = np.where(controlled_vel | np.isfinite(acc_ff), acc_sp, 0.0)
+        # --- velocity loop ------------------------------------------------------------------
+        kv = (g.xy_vel_p, g.xy_vel_p, g.z_vel_p)
+        ki = (g.xy_vel_i, g.xy_vel_i, g.z_vel_i)
+        kd = (g.xy_vel_d, g.xy_vel_d, g.z_vel_d)
+        vel_int = self._vel_int
+        vel_err = [0.0, 0.0, 0.0]
+        acc_sp = [0.0, 0.0, 0.0]
+        for i in range(3):
+            a_ok = isfinite(acc_ff[i])
+            if controlled[i]:
+                vel_err[i] = vel_sp[i] - vel[i]
+                acc_sp[i] = vel_err[i] * kv[i] + vel_int[i] - vel_dot[i] * kd[i]
+            if a_ok:
+                acc_sp[i] += float(acc_ff[i])
+            # An axis with no position, velocity or acceleration setpoint holds zero acceleration.
 
-        # --- thrust and tilt limit ------------------------------------------------------------
-        thrust = acc_sp - np.array([0.0, 0.0, GRAVITY_M_S2])
-        vertical = max(-thrust[2], 0.1 * GRAVITY_M_S2)
+        # --- thrust and tilt limit --------------------------------------------------------------
+        tx, ty, tz = acc_sp[0], acc_sp[1], acc_sp[2] - GRAVITY_M_S2
+        vertical = max(-tz, 0.1 * GRAVITY_M_S2)
         max_horizontal = vertical * math.tan(g.tilt_max_rad)
-        horizontal = float(np.hypot(thrust[0], thrust[1]))
+        horizontal = math.hypot(tx, ty)
         saturated_xy = horizontal > max_horizontal
         if saturated_xy:
-            thrust[:2] *= max_horizontal / horizontal
-        thrust[2] = -vertical
+            k = max_horizontal / horizontal
+            tx *= k
+            ty *= k
+        thrust = np.array([tx, ty, -vertical])
 
         # Anti-windup: integrate only where not saturated (PX4 uses a tracking scheme).
-        int_gain = ki * dt_s * controlled_vel
-        if saturated_xy:
-            int_gain[:2] = 0.0
-        self._vel_int += vel_err * int_gain
-        self._vel_int[:2] = np.clip(self._vel_int[:2], -GRAVITY_M_S2 * 0.5, GRAVITY_M_S2 * 0.5)
-        self._vel_int[2] = float(np.clip(self._vel_int[2], -GRAVITY_M_S2 * 0.5, GRAVITY_M_S2 * 0.5))
+        limit = GRAVITY_M_S2 * 0.5
+        for i in range(3):
+            if controlled[i] and not (saturated_xy and i < 2):
+                vel_int[i] = min(max(vel_int[i] + vel_err[i] * ki[i] * dt_s, -limit), limit)
 
         # --- yaw ---------------------------------------------------------------------------
         yaw_sp = setpoint.yaw_rad
@@ -184,9 +198,11 @@ class PositionController:
             self._yaw_hold_rad = yaw_rad if not math.isfinite(setpoint.yaw_rate_rad_s) else None
         yaw_rate = 0.0
         if self._yaw_hold_rad is not None and not math.isfinite(setpoint.yaw_rate_rad_s):
+            # MC_YAW_P scaled by MC_YAW_WEIGHT as PX4's attitude controller does; the 2.5 restores
+            # the gain the attitude loop's reduced-yaw quaternion error loses (tuned on the 90° step).
             yaw_rate = g.yaw_p * g.yaw_weight * 2.5 * wrap_pi(self._yaw_hold_rad - yaw_rad)
         if math.isfinite(setpoint.yaw_rate_rad_s):
             yaw_rate += setpoint.yaw_rate_rad_s
         yaw_rate = max(-g.yaw_rate_max_rad_s, min(g.yaw_rate_max_rad_s, yaw_rate))
 
-        return ControlOutput(thrust, yaw_rate, vel_sp, acc_sp)
+        return ControlOutput(thrust, yaw_rate, np.array(vel_sp), np.array(acc_sp))

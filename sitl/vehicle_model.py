@@ -126,54 +126,66 @@ class MulticopterModel:
         thrust.  Non-finite commands are treated as "idle" so that a bug
         upstream can never fling the simulated vehicle away.
         """
+        # Scalar arithmetic on purpose: this runs 200 times per simulated second and numpy's
+        # per-call overhead on 3-vectors would dominate the mock's CPU use.
         a = self.airframe
         s = self.state
-        cmd = np.asarray(thrust_accel_cmd_ned_m_s2, dtype=float)
-        if not armed or not np.all(np.isfinite(cmd)):
-            cmd = np.array([0.0, 0.0, 0.0 if not armed else -GRAVITY_M_S2 * a.idle_thrust_fraction])
+        cx, cy, cz = (float(v) for v in thrust_accel_cmd_ned_m_s2)
+        if not armed or not (math.isfinite(cx) and math.isfinite(cy) and math.isfinite(cz)):
+            cx, cy, cz = 0.0, 0.0, (0.0 if not armed else -GRAVITY_M_S2 * a.idle_thrust_fraction)
         if not math.isfinite(yaw_rate_cmd_rad_s) or not armed:
             yaw_rate_cmd_rad_s = 0.0
-        # Rotors push only "up" along body z: clamp magnitude, and no downward push.
-        cmd = cmd.copy()
-        if cmd[2] > -0.0:
-            cmd[2] = -0.0
-        mag = math.sqrt(cmd[0] * cmd[0] + cmd[1] * cmd[1] + cmd[2] * cmd[2])
+        # Rotors push only "up" along body z: clamp the magnitude, never a downward push.
+        cz = min(cz, 0.0)
+        mag = math.sqrt(cx * cx + cy * cy + cz * cz)
         max_acc = a.max_thrust_accel_m_s2
         min_acc = GRAVITY_M_S2 * a.idle_thrust_fraction if armed else 0.0
         if mag > max_acc:
-            cmd *= max_acc / mag
+            k = max_acc / mag
+            cx, cy, cz = cx * k, cy * k, cz * k
         elif mag < min_acc:
-            cmd = np.array([0.0, 0.0, -min_acc])
+            cx, cy, cz = 0.0, 0.0, -min_acc
         alpha = min(1.0, dt_s / a.attitude_time_constant_s)
-        s.thrust_accel_ned_m_s2 = s.thrust_accel_ned_m_s2 + alpha * (cmd - s.thrust_accel_ned_m_s2)
+        tx, ty, tz = (float(v) for v in s.thrust_accel_ned_m_s2)
+        tx += alpha * (cx - tx)
+        ty += alpha * (cy - ty)
+        tz += alpha * (cz - tz)
+        s.thrust_accel_ned_m_s2 = np.array([tx, ty, tz])
 
         # Wind gusts (OU process), seeded.
         if self.wind.gust_std_m_s > 0.0:
             tau = self.wind.gust_time_constant_s
             self._gust += (-self._gust * dt_s / tau) + self.wind.gust_std_m_s * math.sqrt(2.0 * dt_s / tau) * self._rng.standard_normal(3)
             self._gust[2] *= 0.3
-        air_velocity = s.velocity_ned_m_s - (np.asarray(self.wind.mean_ned_m_s) + self._gust)
-        drag = -(a.linear_drag_n_per_m_s / a.mass_kg) * air_velocity
-        acc = s.thrust_accel_ned_m_s2 + np.array([0.0, 0.0, GRAVITY_M_S2]) + drag
+        wn, we, wd = self.wind.mean_ned_m_s
+        gn, ge, gd = (float(v) for v in self._gust)
+        vx, vy, vz = (float(v) for v in s.velocity_ned_m_s)
+        kd = a.linear_drag_n_per_m_s / a.mass_kg
+        ax = tx - kd * (vx - wn - gn)
+        ay = ty - kd * (vy - we - ge)
+        az = tz + GRAVITY_M_S2 - kd * (vz - wd - gd)
 
         if s.on_ground:
             # Lift off only when thrust beats gravity.
-            if acc[2] < -1e-3:
+            if az < -1e-3:
                 s.on_ground = False
             else:
-                acc = np.zeros(3)
-                s.velocity_ned_m_s = np.zeros(3)
-        vel = s.velocity_ned_m_s + acc * dt_s
-        pos = s.position_ned_m + (s.velocity_ned_m_s + vel) * 0.5 * dt_s
-        if pos[2] >= 0.0 and not s.on_ground:
-            # Touchdown: the ground stops the vertical motion and friction the horizontal.
-            pos[2] = 0.0
-            if vel[2] > 0.0:
-                vel = np.zeros(3)
-                s.on_ground = acc[2] >= 0.0 or True
-        s.acceleration_ned_m_s2 = acc
-        s.velocity_ned_m_s = vel
-        s.position_ned_m = pos
+                ax = ay = az = 0.0
+                vx = vy = vz = 0.0
+        nvx, nvy, nvz = vx + ax * dt_s, vy + ay * dt_s, vz + az * dt_s
+        px, py, pz = (float(v) for v in s.position_ned_m)
+        px += (vx + nvx) * 0.5 * dt_s
+        py += (vy + nvy) * 0.5 * dt_s
+        pz += (vz + nvz) * 0.5 * dt_s
+        if pz >= 0.0 and not s.on_ground:
+            # Touchdown: the ground stops the vertical motion, and friction the horizontal.
+            pz = 0.0
+            if nvz > 0.0:
+                nvx = nvy = nvz = 0.0
+                s.on_ground = True
+        s.acceleration_ned_m_s2 = np.array([ax, ay, az])
+        s.velocity_ned_m_s = np.array([nvx, nvy, nvz])
+        s.position_ned_m = np.array([px, py, pz])
 
         beta = min(1.0, dt_s / a.yaw_rate_time_constant_s)
         rate_cmd = max(-a.max_yaw_rate_rad_s, min(a.max_yaw_rate_rad_s, yaw_rate_cmd_rad_s))
@@ -182,8 +194,7 @@ class MulticopterModel:
             s.yaw_rate_rad_s = 0.0
         s.yaw_rad = wrap_pi(s.yaw_rad + s.yaw_rate_rad_s * dt_s)
 
-        t = s.thrust_accel_ned_m_s2
-        thrust_fraction = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]) / GRAVITY_M_S2 if armed else 0.0
+        thrust_fraction = math.sqrt(tx * tx + ty * ty + tz * tz) / GRAVITY_M_S2 if armed else 0.0
         s.current_a = (a.hover_current_a * thrust_fraction**1.5 + 0.5) if armed else 0.3
         s.battery_used_mah += s.current_a * dt_s / 3.6
         s.time_s += dt_s
