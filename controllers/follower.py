@@ -8,7 +8,12 @@ it is due, and always returns one setpoint from the Ruckig stream
 
 The MPC plans from the *stream's* state (the reference PX4 is tracking), not
 from the measured state: the plan stays continuous, sensor noise never enters
-the setpoints, and PX4's own position loop closes the feedback.  If the
+the setpoints, and PX4's own position loop closes the feedback.  PX4 tracks a
+moving reference with a lag (drag against a slow velocity integrator: 2 m/s
+commanded gives ~1.75 m/s), so the low-passed offset between the vehicle and
+its reference is fed back as a shift of the VIP prediction (an outer integral
+action, time constant ``tracking_offset_time_constant_s``): the stream aims
+where the *vehicle* must be, not where the reference should be.  If the
 vehicle falls more than ``reanchor_distance_m`` behind its reference (wind,
 a saturated motor) the stream is re-started from the measured state and an
 event is reported.
@@ -60,6 +65,8 @@ class FollowerConfig:
     lost_climb_m: float = 2.0
     approach_done_m: float = 1.0
     reanchor_distance_m: float = 3.0
+    tracking_offset_time_constant_s: float = 1.5
+    max_tracking_offset_m: float = 2.0
     max_speed_xy_m_s: float = 5.0
     max_jerk_xy_m_s3: float = 2.0
     camera: CameraModel = field(default_factory=CameraModel)
@@ -135,6 +142,7 @@ class Follower:
         self._hold_yaw = 0.0
         self.mpc_statuses: dict[str, int] = {}
         self._started = False
+        self.tracking_offset_ned_m = np.zeros(3)
 
     # --- configuration ----------------------------------------------------------------
     def _choose_target(self) -> tuple[float, float]:
@@ -217,6 +225,7 @@ class Follower:
             self.start(vehicle)
         cfg = self.config
         self._check_reanchor(t_s, vehicle)
+        self._update_tracking_offset(vehicle)
         est = self.estimator.estimate(t_s)
         if self.state in (APPROACH, FOLLOW):
             if est is None or est.age_s > cfg.vip_lost_after_s:
@@ -236,6 +245,18 @@ class Follower:
         self.last_setpoint = sp
         return sp
 
+    def _update_tracking_offset(self, vehicle: VehicleKinematics) -> None:
+        p, _v, _a = self.smoother.state
+        if not np.all(np.isfinite(vehicle.position_ned_m)):
+            return
+        gap = vehicle.position_ned_m - p[:3]
+        k = min(1.0, self.smoother.period_s / self.config.tracking_offset_time_constant_s)
+        off = self.tracking_offset_ned_m + k * (gap - self.tracking_offset_ned_m)
+        n = float(np.linalg.norm(off))
+        if n > self.config.max_tracking_offset_m:
+            off *= self.config.max_tracking_offset_m / n
+        self.tracking_offset_ned_m = off
+
     def _check_reanchor(self, t_s: float, vehicle: VehicleKinematics) -> None:
         p, _v, _a = self.smoother.state
         if not np.all(np.isfinite(vehicle.position_ned_m)):
@@ -245,6 +266,7 @@ class Follower:
             self.smoother.reset(t_s, vehicle.position_ned_m, vehicle.velocity_ned_m_s, np.zeros(3),
                                 vehicle.yaw_rad if math.isfinite(vehicle.yaw_rad) else float(p[3]))
             self.mpc.reset()
+            self.tracking_offset_ned_m = np.zeros(3)
             self._event(t_s, "reanchored", f"vehicle {gap:.1f} m from its reference: stream restarted from the measured state")
 
     def _run_mpc(self, t_s: float, est: VipEstimate) -> None:
@@ -255,7 +277,8 @@ class Follower:
         inp = MpcProblemInput(
             time_s=t_s, position_ned_m=p[:3], velocity_ned_m_s=v[:3], acceleration_ned_m_s2=a[:3],
             yaw_rad=float(p[3]), yaw_rate_rad_s=float(v[3]),
-            vip_position_ned_m=est.position_ned_m, vip_velocity_ned_m_s=est.velocity_ned_m_s,
+            # shifted by the vehicle's tracking offset: plan the reference so the vehicle lands on target
+            vip_position_ned_m=est.position_ned_m - self.tracking_offset_ned_m, vip_velocity_ned_m_s=est.velocity_ned_m_s,
             vip_heading_rad=est.heading_rad, vip_height_m=cfg.vip.height_m,
             target_distance_m=self.target_distance_m, target_height_above_head_m=self.target_height_above_head_m,
             band=band, obstacles=self.obstacles,
@@ -274,7 +297,7 @@ class Follower:
         self.smoother.set_target(pt, vt, at, yt, yrt, arrive_in_s=ahead_s)
         if self.state == APPROACH:
             ref = self.follow_point(est)
-            if np.linalg.norm(p[:3] - ref) < cfg.approach_done_m:
+            if np.linalg.norm(p[:3] + self.tracking_offset_ned_m - ref) < cfg.approach_done_m:
                 self._set_state(t_s, FOLLOW, "at the follow point")
 
     def follow_point(self, est: VipEstimate) -> np.ndarray:

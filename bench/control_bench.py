@@ -1,0 +1,169 @@
+"""Benchmark of the controllers: MPC solve time per horizon, Ruckig step time, the
+follower's 50 Hz step, and a closed-loop run side by side with the PD baseline.
+
+Run:  .venv/bin/python bench/control_bench.py [--out DIR] [--quick]
+
+Prints medians and p99 (milliseconds / microseconds) and ratios against
+baselines run in the same process (cold-started OSQP, the proxqp QP solver),
+and writes ``control_bench.json``, ``closed_loop.png`` and ``band.png`` to
+``--out`` (default: /tmp/buddydrone-control-bench).  Target (issue 6): MPC
+median under 5 ms and p99 under 15 ms at horizon 20 on this CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from controllers.evaluation import PX4_FOLLOW_ME_10HZ, follow_metrics, plot_runs, run_closed_loop  # noqa: E402
+from controllers.follower import Follower, FollowerConfig, VehicleKinematics  # noqa: E402
+from controllers.geometry import derive_band, paper_segment, plot_band  # noqa: E402
+from controllers.mpc import MpcFollower, MpcProblemInput  # noqa: E402
+from controllers.smoothing import MotionLimits, SetpointSmoother, follower_limits  # noqa: E402
+from sitl.walker import Walker, px4_followme_walk  # noqa: E402
+
+
+def _stats(samples_s: list[float], scale: float) -> dict[str, float]:
+    a = np.asarray(samples_s) * scale
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max()), "n": int(len(a))}
+
+
+def mpc_solve_times(horizon: int, cold: bool = False, solver: str = "osqp", walk_s: float | None = None) -> dict:
+    """Solve along the PX4 walk (ideal tracking of the plan), as the follower would at 10 Hz."""
+    base = Follower(FollowerConfig(horizon_steps=horizon)).mpc.config
+    from dataclasses import replace
+
+    mpc = MpcFollower(replace(base, qp_solver=solver))
+    cfg = FollowerConfig()
+    band = derive_band(cfg.camera, cfg.vip, cfg.band)
+    target = band.largest_margin_point()
+    walker = Walker(px4_followme_walk(), seed=0)
+    p, v, a, yaw, yr = np.array([-6.0, 2.0, -4.5]), np.zeros(3), np.zeros(3), 0.0, 0.0
+    heading = 0.0
+    times, statuses = [], {}
+    t = 0.0
+    while not walker.state.finished and (walk_s is None or t < walk_s):
+        s = walker.step(0.1)
+        t = s.time_s
+        if np.linalg.norm(s.velocity_ned_m_s[:2]) > 0.3:
+            want = math.atan2(s.velocity_ned_m_s[1], s.velocity_ned_m_s[0])
+            heading += float(np.clip(math.remainder(want - heading, 2 * math.pi), -0.06, 0.06))
+        if cold:
+            mpc.reset()
+        plan = mpc.solve(MpcProblemInput(t, p, v, a, yaw, yr, s.position_ned_m, s.velocity_ned_m_s, heading, cfg.vip.height_m,
+                                         target.distance_m, target.height_above_head_m, band))
+        times.append(plan.solve_time_s)
+        statuses[plan.status] = statuses.get(plan.status, 0) + 1
+        p, v, a, yaw, yr = plan.state_at(t + base.step_s)
+    out = _stats(times, 1e3)
+    out["statuses"] = statuses
+    return out
+
+
+def ruckig_step_times(n: int = 20000) -> dict:
+    sm = SetpointSmoother(follower_limits(MotionLimits()), 0.02)
+    sm.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3), 0.0)
+    rng = np.random.default_rng(0)
+    times = []
+    for i in range(n):
+        if i % 5 == 0:
+            sm.set_target(rng.uniform(-5, 5, 3), rng.uniform(-1, 1, 3), np.zeros(3), rng.uniform(-3, 3), 0.0, arrive_in_s=0.1)
+        t0 = time.perf_counter()
+        sm.step()
+        times.append(time.perf_counter() - t0)
+    return _stats(times, 1e6)
+
+
+def follower_step_times(seconds: float = 60.0) -> dict:
+    """The whole 50 Hz step (estimator, MPC every 5th step, Ruckig) against a vehicle that tracks perfectly."""
+    f = Follower(FollowerConfig())
+    walker = Walker(px4_followme_walk(), seed=1)
+    times = []
+    p, v, yaw = np.array([-7.0, 0.0, -5.3]), np.zeros(3), 0.0
+    for i in range(int(seconds / 0.02)):
+        t = i * 0.02
+        if i % 5 == 0:
+            f.observe_vip(t, walker.state.position_ned_m)
+        t0 = time.perf_counter()
+        sp = f.step(t, VehicleKinematics(t, p, v, yaw))
+        times.append(time.perf_counter() - t0)
+        p, v, yaw = sp.position_ned_m, sp.velocity_ned_m_s, sp.yaw_rad
+        walker.step(0.02)
+    return _stats(times, 1e3)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="/tmp/buddydrone-control-bench", help="folder for JSON and PNG results")
+    ap.add_argument("--quick", action="store_true", help="shorter runs (about a quarter of the walk)")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    walk_s = 25.0 if args.quick else None
+    results: dict = {}
+
+    jobs = [(f"mpc_osqp_warm_N{n}", dict(horizon=n)) for n in (10, 20, 40)]
+    jobs += [("mpc_osqp_cold_N20", dict(horizon=20, cold=True)), ("mpc_proxqp_warm_N20", dict(horizon=20, solver="proxqp"))]
+    for name, kw in tqdm(jobs, desc="MPC solve times", unit="config"):
+        results[name] = mpc_solve_times(walk_s=walk_s, **kw)
+    results["ruckig_step_us"] = ruckig_step_times(5000 if args.quick else 20000)
+    results["follower_step_ms"] = follower_step_times(15.0 if args.quick else 60.0)
+
+    print("\nMPC solve time (ms), PX4 Follow-Me walk, 10 Hz, warm-started OSQP unless named:")
+    print(f"{'config':24s}{'median':>9s}{'p99':>9s}{'max':>9s}{'solves':>8s}  statuses")
+    for name, _kw in jobs:
+        r = results[name]
+        print(f"{name:24s}{r['median']:9.2f}{r['p99']:9.2f}{r['max']:9.2f}{r['n']:8d}  {r['statuses']}")
+    w20 = results["mpc_osqp_warm_N20"]
+    print(f"ratio cold/warm (N=20, median): {results['mpc_osqp_cold_N20']['median'] / w20['median']:.2f}x;"
+          f" proxqp/osqp: {results['mpc_proxqp_warm_N20']['median'] / w20['median']:.2f}x")
+    target_ok = w20["median"] < 5.0 and w20["p99"] < 15.0
+    print(f"target at N=20 (median < 5 ms, p99 < 15 ms): {'met' if target_ok else 'NOT met'}")
+    r = results["ruckig_step_us"]
+    print(f"Ruckig step (xyz + yaw): median {r['median']:.1f} us, p99 {r['p99']:.1f} us")
+    r = results["follower_step_ms"]
+    print(f"Follower 50 Hz step (MPC every 5th): median {r['median']:.3f} ms, p99 {r['p99']:.2f} ms, max {r['max']:.2f} ms")
+
+    # closed loop, the PX4 comparison set-up (5 m / 5 m) and the band target
+    legs = px4_followme_walk()
+    rows = {}
+    logs = []
+    for name, cfg, kind in tqdm([("mpc 5m/5m", FollowerConfig(target_distance_m=5.0, target_height_m=5.0), "mpc"),
+                                 ("pd 5m/5m", FollowerConfig(target_distance_m=5.0, target_height_m=5.0), "pd"),
+                                 ("mpc band target", FollowerConfig(), "mpc")], desc="closed-loop runs", unit="run"):
+        log = run_closed_loop(kind, legs, seed=0, config=cfg)
+        log.name = name
+        rows[name] = follow_metrics(log, legs, config=cfg)
+        logs.append(log)
+    rows["px4 follow-me 10 Hz"] = PX4_FOLLOW_ME_10HZ
+    results["closed_loop"] = rows
+    keys = list(PX4_FOLLOW_ME_10HZ) + ["in_band_share", "vip_in_image_share", "min_horizontal_clearance_m"]
+    print("\nClosed loop on the PX4 Follow-Me walk (figures after 10 s; PX4 row from px4-facts.md):")
+    print(f"{'figure':28s}" + "".join(f"{n:>20s}" for n in rows))
+    for k in keys:
+        print(f"{k:28s}" + "".join(f"{rows[n].get(k, float('nan')):20.2f}" for n in rows))
+    plot_runs(logs[:2], [rows[logs[0].name], rows[logs[1].name]], str(out / "closed_loop.png"),
+              "MPC follower vs PD baseline, PX4 Follow-Me walk, 5 m / 5 m")
+    cfg = FollowerConfig()
+    band = derive_band(cfg.camera, cfg.vip, cfg.band)
+    plot_band(band, str(out / "band.png"), band.largest_margin_point())
+    seg = paper_segment(band)
+    results["band"] = {"target": vars(band.largest_margin_point()),
+                       "paper_segment": None if seg is None else {k: float(v) if isinstance(v, (int, float, np.floating)) else v
+                                                                  for k, v in vars(seg).items()}}
+    (out / "control_bench.json").write_text(json.dumps(results, indent=2, default=float))
+    print(f"\nwrote {out / 'control_bench.json'}, {out / 'closed_loop.png'}, {out / 'band.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
