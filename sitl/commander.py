@@ -61,6 +61,9 @@ _PX4_MODE_WORDS = {
     FlightMode.PRECLAND: "Precision Landing",
 }
 
+# PX4 notices the lost offboard signal ~50 ms after COM_OF_LOSS_T ("Failsafe activated" at 1.05 s on SIH).
+OFFBOARD_LOSS_DETECTION_DELAY_S = 0.05
+
 # Time from touchdown to landed_state ON_GROUND, as measured on SIH (9.3 s - 5.6 s).
 LAND_DETECT_DELAY_S = 3.6
 
@@ -225,7 +228,7 @@ class Commander:
         if s.nav_mode != FlightMode.OFFBOARD or s.failsafe:
             return
         age = s.time_s - self.last_offboard_setpoint_s
-        loss_t = self.params["COM_OF_LOSS_T"]
+        loss_t = self.params["COM_OF_LOSS_T"] + OFFBOARD_LOSS_DETECTION_DELAY_S
         if age <= loss_t:
             self._failsafe_pending_s = math.nan
             return

@@ -260,13 +260,43 @@ class Navigator:
             return
         if item.command == MAV_CMD_NAV_LAND:
             self._land_target = target
-        self.trajectory.go_to(target, self._limits())
+        self.trajectory.go_to(target, self._limits(), self._corner_velocity(status, target, position))
         if math.isfinite(item.param4) and item.command == MAV_CMD_NAV_WAYPOINT:
             self._yaw_sp = math.radians(item.param4)
         else:
             delta = target[:2] - position[:2]
             if float(np.hypot(*delta)) > 1.0:
                 self._yaw_sp = math.atan2(delta[1], delta[0])
+
+    def _corner_velocity(self, status: VehicleStatus, target: np.ndarray, position: np.ndarray) -> np.ndarray | None:
+        """Speed at a waypoint that the next one follows: PX4 cuts the corner instead of stopping.
+
+        The trajectory passes the waypoint itself at: cruise speed straight on, a quarter of
+        sqrt(2 a r) for a 90-degree turn (0.9 m/s with MPC_ACC_HOR 3, NAV_ACC_RAD 2), zero for
+        a U-turn.  The vehicle lags the trajectory, so it crosses the acceptance radius at
+        ~3.5 m/s (SIH: 1.7-2.1 m/s) and 40 m legs take ~9.7 s (SIH: 11.8 s).
+        """
+        seq = self.progress.current_seq
+        item = self.mission[seq]
+        if item.command != MAV_CMD_NAV_WAYPOINT or item.param1 > 0:
+            return None
+        nxt = next((i for i in self.mission[seq + 1:] if i.command in POSITION_COMMANDS or i.command == MAV_CMD_NAV_RETURN_TO_LAUNCH), None)
+        if nxt is None or nxt.command not in (MAV_CMD_NAV_WAYPOINT,):
+            return None
+        after = self._item_target(status, nxt, target)
+        leg_in = target[:2] - position[:2]
+        leg_out = after[:2] - target[:2]
+        n_in, n_out = float(np.hypot(*leg_in)), float(np.hypot(*leg_out))
+        if n_in < 1.0 or n_out < 1.0:
+            return None
+        angle = math.acos(max(-1.0, min(1.0, float(np.dot(leg_in, leg_out)) / (n_in * n_out))))
+        cruise = self._limits().horizontal_speed_m_s
+        if angle < math.radians(10.0):
+            speed = cruise
+        else:
+            speed = 0.5 * min(cruise, math.sqrt(2.0 * self.params["MPC_ACC_HOR"] * self.params["NAV_ACC_RAD"])) * (1.0 - angle / math.pi)
+        direction = leg_in / n_in
+        return np.array([direction[0] * speed, direction[1] * speed, 0.0])
 
     def _item_reached(self, status: VehicleStatus, position: np.ndarray) -> None:
         seq = self.progress.current_seq
@@ -352,6 +382,8 @@ class Navigator:
             return self._descend(status, position)
 
         pos_sp, vel_sp, acc_sp = self.trajectory.step()
+        if self.phase in (Phase.MISSION_ITEM, Phase.RTL_RETURN, Phase.GOTO):
+            self.trajectory.pull_towards(position, self.params["MPC_XY_TRAJ_P"], self.params["MPC_XY_ERR_MAX"], self.dt_s)
         return TrajectorySetpoint(position_ned_m=pos_sp.copy(), velocity_ned_m_s=vel_sp.copy(), acceleration_ned_m_s2=acc_sp.copy(), yaw_rad=self._yaw_sp)
 
     def _spoolup(self, status: VehicleStatus, position: np.ndarray, yaw_rad: float) -> TrajectorySetpoint:

@@ -60,8 +60,8 @@ class AutoTrajectory:
     def target_position(self) -> np.ndarray:
         return self._target_position.copy()
 
-    def go_to(self, target_ned_m: np.ndarray, limits: MotionLimits) -> None:
-        """Fly to ``target_ned_m`` and stop there."""
+    def go_to(self, target_ned_m: np.ndarray, limits: MotionLimits, arrival_velocity_ned_m_s: np.ndarray | None = None) -> None:
+        """Fly to ``target_ned_m``; stop there, or pass it at ``arrival_velocity_ned_m_s`` (a mission corner)."""
         target = np.asarray(target_ned_m, dtype=float)
         if not np.all(np.isfinite(target)):
             return
@@ -73,10 +73,30 @@ class AutoTrajectory:
         inp = self._inp
         inp.control_interface = ControlInterface.Position
         inp.target_position = target.tolist()
-        inp.target_velocity = [0.0, 0.0, 0.0]
-        inp.target_acceleration = [0.0, 0.0, 0.0]
         self._apply_limits(limits, ux, uy)
+        arrival = [0.0, 0.0, 0.0]
+        if arrival_velocity_ned_m_s is not None and np.all(np.isfinite(arrival_velocity_ned_m_s)):
+            arrival = [float(min(max(v, lo * 0.99), hi * 0.99)) for v, lo, hi in zip(arrival_velocity_ned_m_s, inp.min_velocity, inp.max_velocity, strict=True)]
+        inp.target_velocity = arrival
+        inp.target_acceleration = [0.0, 0.0, 0.0]
         self.finished = False
+
+    def pull_towards(self, vehicle_position_ned_m: np.ndarray, gain_per_s: float, max_error_m: float, dt_s: float) -> None:
+        """Slow the trajectory down when the vehicle lags behind it (PX4's MPC_XY_TRAJ_P / MPC_XY_ERR_MAX).
+
+        Without this the position controller "catches up" after each acceleration and
+        overshoots the cruise speed; PX4 instead lets the trajectory wait for the vehicle.
+        """
+        ex = float(self.position[0] - vehicle_position_ned_m[0])
+        ey = float(self.position[1] - vehicle_position_ned_m[1])
+        err = math.hypot(ex, ey)
+        if err < 1e-6 or self.finished:
+            return
+        shrink = min(1.0, gain_per_s * dt_s)
+        if err > max_error_m:
+            shrink = max(shrink, 1.0 - max_error_m / err)
+        self.position[0] -= ex * shrink
+        self.position[1] -= ey * shrink
 
     def brake(self, limits: MotionLimits) -> None:
         """Come to a stop as PX4's Hold does, then hold where it stopped."""
