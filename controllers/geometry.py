@@ -362,7 +362,7 @@ def plot_band(band: Band, path: str, target: TargetPoint | None = None, title: s
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    fig, ax = plt.subplots(figsize=(10.5, 5.5))
     d = np.linspace(0.0, 12.0, 200)
     for (a0, a1), bi, name in zip(band.a, band.b, band.names):
         if abs(a1) > 1e-9:
@@ -387,7 +387,7 @@ def plot_band(band: Band, path: str, target: TargetPoint | None = None, title: s
     cam = band.camera
     ax.set_title(title or f"Valid (d, h') band: pitch {cam.pitch_down_deg:.0f} deg, vFoV {cam.vertical_fov_deg:.1f} deg, "
                  f"VIP {band.vip_height_m:.2f} m, look-ahead {band.lookahead_m:.2f} m", fontsize=9)
-    ax.legend(fontsize=6.5, loc="upper left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
