@@ -60,6 +60,7 @@ class FollowerConfig:
     setpoint_rate_hz: float = 50.0
     target_distance_m: float | None = None
     target_height_m: float | None = None
+    follow_angle_deg: float = 180.0  # where around the VIP, PX4 FLW_TGT_FA convention: 180 = behind
     lookahead_s: float | None = None  # Ruckig target time ahead; None = one MPC period
     vip_lost_after_s: float = 3.0
     lost_climb_m: float = 2.0
@@ -279,7 +280,7 @@ class Follower:
             yaw_rad=float(p[3]), yaw_rate_rad_s=float(v[3]),
             # shifted by the vehicle's tracking offset: plan the reference so the vehicle lands on target
             vip_position_ned_m=est.position_ned_m - self.tracking_offset_ned_m, vip_velocity_ned_m_s=est.velocity_ned_m_s,
-            vip_heading_rad=est.heading_rad, vip_height_m=cfg.vip.height_m,
+            vip_heading_rad=self._reference_heading(est), vip_height_m=cfg.vip.height_m,
             target_distance_m=self.target_distance_m, target_height_above_head_m=self.target_height_above_head_m,
             band=band, obstacles=self.obstacles,
         )
@@ -300,9 +301,14 @@ class Follower:
             if np.linalg.norm(p[:3] + self.tracking_offset_ned_m - ref) < cfg.approach_done_m:
                 self._set_state(t_s, FOLLOW, "at the follow point")
 
+    def _reference_heading(self, est: VipEstimate) -> float:
+        """The direction the follow point is placed against (behind = the VIP's heading)."""
+        return est.heading_rad + math.radians(self.config.follow_angle_deg - 180.0)
+
     def follow_point(self, est: VipEstimate) -> np.ndarray:
         """The target point behind the VIP along its smoothed heading (NED)."""
-        h = np.array([math.cos(est.heading_rad), math.sin(est.heading_rad)])
+        psi = self._reference_heading(est)
+        h = np.array([math.cos(psi), math.sin(psi)])
         xy = est.position_ned_m[:2] - self.target_distance_m * h
         z = est.position_ned_m[2] - self.config.vip.height_m - self.target_height_above_head_m
         return np.array([xy[0], xy[1], z])

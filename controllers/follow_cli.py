@@ -1,0 +1,209 @@
+"""``buddydrone follow``: a drop-in alternative to PX4's Follow-Me.
+
+It listens for FOLLOW_TARGET (what QGroundControl and MAVSDK's follow_me send
+from a phone) on its own MAVLink endpoint, takes off if the vehicle is on
+the ground, and flies the follower (band target, MPC, Ruckig) through a
+``flightstack`` offboard session at 50 Hz.  Target lost for ``--lost-timeout-s``
+-> Hold and report; Ctrl-C -> Hold.  At the end it prints the figures PX4
+Follow-Me is judged on (distance, height, behind angle, yaw error, jerk),
+computed from telemetry and the target fixes.
+
+Why the height is measured from home and not from the target's altitude:
+a phone's GPS altitude wanders by metres, and PX4 Follow-Me's frozen height
+reference is one of its measured failures; the VIP walks on the ground the
+drone took off from.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import math
+import signal
+import time
+
+import numpy as np
+
+from mission.cli import UserError
+
+log = logging.getLogger("controllers.follow")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--connect", default="udpin://0.0.0.0:14540", help="vehicle MAVSDK URL (default udpin://0.0.0.0:14540)")
+    parser.add_argument("--target", default="udpin://0.0.0.0:14560", help="where FOLLOW_TARGET arrives (default udpin://0.0.0.0:14560)")
+    parser.add_argument("--distance-m", type=float, default=None, help="horizontal distance to the target (default: the camera band's best point)")
+    parser.add_argument("--height-m", type=float, default=None, help="height above the target's ground (default: the camera band's best point)")
+    parser.add_argument("--angle-deg", type=float, default=180.0, help="position around the target, PX4 FLW_TGT_FA convention: 180 = behind (default)")
+    parser.add_argument("--takeoff-altitude-m", type=float, default=3.0, help="take-off altitude if on the ground (default 3)")
+    parser.add_argument("--lost-timeout-s", type=float, default=6.0, help="target silent this long after the follower reports it lost -> Hold (default 6)")
+    parser.add_argument("--first-fix-timeout-s", type=float, default=30.0, help="wait this long for the first FOLLOW_TARGET (default 30)")
+    parser.add_argument("--duration-s", type=float, default=None, help="stop following (Hold) after this many seconds")
+    parser.add_argument("--report", default=None, metavar="FILE.json", help="also write the figures as JSON")
+
+
+def _check(args: argparse.Namespace) -> None:
+    for name, lo, hi in (("distance_m", 1.0, 10.0), ("height_m", 1.0, 30.0), ("takeoff_altitude_m", 1.0, 30.0),
+                         ("lost_timeout_s", 0.5, 120.0), ("first_fix_timeout_s", 0.5, 600.0), ("duration_s", 1.0, 86400.0)):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and lo <= value <= hi):
+            raise UserError(f"--{name.replace('_', '-')} must be within [{lo:g}, {hi:g}], got {value}", 2)
+    if not (math.isfinite(args.angle_deg) and -360.0 <= args.angle_deg <= 360.0):
+        raise UserError(f"--angle-deg must be within [-360, 360], got {args.angle_deg}", 2)
+    from controllers.follow_target import to_pymavlink_url
+
+    try:
+        to_pymavlink_url(args.target)
+    except ValueError as exc:
+        raise UserError(f"--target: {exc}", 2) from exc
+
+
+def run(args: argparse.Namespace) -> int:
+    _check(args)
+    try:
+        return asyncio.run(_follow(args))
+    except KeyboardInterrupt:
+        return 130
+
+
+def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: float = 0.02) -> dict[str, float]:
+    """PX4 Follow-Me's figures from (t, drone p, drone yaw, setpoint a, target p, target heading) samples.
+
+    Positions come from telemetry (the autopilot's estimate) and the target's
+    filtered fixes; the jerk is that of the commanded setpoints (differentiating
+    an estimated position three times measures the estimator, not the flight).
+    """
+    if len(rows) < 10:
+        return {}
+    t = np.array([r[0] for r in rows])
+    dp = np.array([r[1] for r in rows])
+    yaw = np.array([r[2] for r in rows])
+    sa = np.array([r[3] for r in rows])
+    vp = np.array([r[4] for r in rows])
+    head = np.array([r[5] for r in rows])
+    # consecutive rows are consecutive 20 ms steps of the setpoint stream (its own clock)
+    jerk = np.linalg.norm(np.diff(sa[:, :2], axis=0), axis=1) / period_s
+    rel = dp[:, :2] - vp[:, :2]
+    dist = np.linalg.norm(rel, axis=1)
+    height = vp[:, 2] - dp[:, 2]
+    behind = -np.stack([np.cos(head), np.sin(head)], axis=1)
+    ang = np.abs(np.degrees(np.arctan2(behind[:, 0] * rel[:, 1] - behind[:, 1] * rel[:, 0], np.sum(behind * rel, axis=1))))
+    bearing = np.degrees(np.arctan2(-rel[:, 1], -rel[:, 0]))
+    yaw_err = np.abs((np.degrees(yaw) - bearing + 180.0) % 360.0 - 180.0)
+    return {
+        "samples": int(len(t)), "duration_s": float(t[-1] - t[0]),
+        "distance_rms_m": float(np.sqrt(np.mean((dist - target_d) ** 2))), "distance_min_m": float(dist.min()),
+        "distance_max_m": float(dist.max()), "height_rms_m": float(np.sqrt(np.mean((height - target_h) ** 2))),
+        "behind_angle_rms_deg": float(np.sqrt(np.mean(ang**2))), "behind_angle_max_deg": float(ang.max()),
+        "yaw_error_rms_deg": float(np.sqrt(np.mean(yaw_err**2))), "yaw_error_max_deg": float(yaw_err.max()),
+        "setpoint_jerk_rms_m_s3": float(np.sqrt(np.mean(jerk**2))), "setpoint_jerk_peak_m_s3": float(jerk.max()),
+    }
+
+
+async def _follow(args: argparse.Namespace) -> int:
+    from controllers.follow_target import FollowTargetReceiver
+    from controllers.follower import VIP_LOST, Follower, FollowerConfig, VehicleKinematics
+    from controllers.smoothing import MotionLimits
+    from flightstack import FlightstackError, Vehicle
+    from mission.geodesy import LocalFrame
+
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    try:
+        loop.add_signal_handler(signal.SIGINT, stop.set)
+        loop.add_signal_handler(signal.SIGTERM, stop.set)
+    except (NotImplementedError, RuntimeError):
+        pass
+    try:
+        receiver = FollowTargetReceiver(args.target)
+    except OSError as exc:
+        raise UserError(f"cannot listen on {args.target}: {exc}", 3) from exc
+    rows: list[tuple] = []
+    reason = "stopped"
+    try:
+        try:
+            vehicle = await Vehicle.connect(args.connect, timeout_s=15.0)
+        except FlightstackError as exc:
+            raise UserError(f"cannot connect to the vehicle at {args.connect}: {exc}", 3) from exc
+        try:
+            origin = await vehicle.gps_global_origin()
+            frame = LocalFrame(origin.latitude_deg, origin.longitude_deg, origin.altitude_m)
+            # wait for the target before flying anywhere
+            print(f"waiting for FOLLOW_TARGET on {args.target} ...", flush=True)
+            deadline = time.monotonic() + args.first_fix_timeout_s
+            pending = []
+            while not pending and time.monotonic() < deadline and not stop.is_set():
+                await asyncio.sleep(0.1)
+                pending = receiver.drain()
+            if not pending:
+                raise UserError(f"no FOLLOW_TARGET received on {args.target} within {args.first_fix_timeout_s:g} s", 4)
+            state = vehicle.state()
+            if not state.in_air:
+                print(f"taking off to {args.takeoff_altitude_m:g} m", flush=True)
+                await vehicle.arm()
+                await vehicle.takeoff(args.takeoff_altitude_m)
+            ground_down = vehicle.state().home.position_ned_m[2]
+            ground_down = ground_down if math.isfinite(ground_down) else 0.0
+            cfg = FollowerConfig(target_distance_m=args.distance_m, target_height_m=args.height_m, follow_angle_deg=args.angle_deg)
+            follower = Follower(cfg, MotionLimits())
+            target_h = follower.target_height_above_head_m + cfg.vip.height_m
+            print(f"following at {follower.target_distance_m:.2f} m, {target_h:.2f} m high, angle {args.angle_deg:g} deg",
+                  flush=True)
+            t0 = time.monotonic()
+            lost_since = None
+
+            def feed(fixes) -> None:
+                for fx in fixes:
+                    ned = frame.to_ned(fx.latitude_deg, fx.longitude_deg)
+                    ned = np.array([float(ned[0]), float(ned[1]), ground_down])
+                    vel = None if fx.velocity_ned_m_s is None else np.array([fx.velocity_ned_m_s[0], fx.velocity_ned_m_s[1], 0.0])
+                    follower.observe_vip(fx.received_monotonic_s - t0, ned, vel, 1.0)
+
+            feed(pending)
+            async with vehicle.offboard() as session:
+                next_tick = time.monotonic()
+                while not stop.is_set():
+                    now = time.monotonic()
+                    t = now - t0
+                    feed(receiver.drain())
+                    s = vehicle.state()
+                    kin = VehicleKinematics(t, np.array(s.position_ned_m, float), np.array(s.velocity_ned_m_s, float), float(s.yaw_rad))
+                    sp = follower.step(t, kin)
+                    await session.set(position_ned_m=tuple(sp.position_ned_m), velocity_ned_m_s=tuple(sp.velocity_ned_m_s),
+                                      acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2), yaw_rad=sp.yaw_rad)
+                    est = follower.estimator.estimate(t)
+                    if est is not None and np.all(np.isfinite(kin.position_ned_m)):
+                        rows.append((t, kin.position_ned_m.copy(), kin.yaw_rad, sp.acceleration_ned_m_s2.copy(),
+                                     est.position_ned_m.copy(), est.heading_rad))
+                    if follower.state == VIP_LOST:
+                        lost_since = t if lost_since is None else lost_since
+                        if t - lost_since > args.lost_timeout_s:
+                            reason = f"target lost for {cfg.vip_lost_after_s + t - lost_since:.1f} s"
+                            break
+                    else:
+                        lost_since = None
+                    if args.duration_s is not None and t >= args.duration_s:
+                        reason = "duration reached"
+                        break
+                    next_tick += 0.02
+                    await asyncio.sleep(max(0.0, next_tick - time.monotonic()))
+            print(f"Hold: {reason}", flush=True)
+            for e in follower.events:
+                if e.kind != "state_change" or "vip_lost" in e.message:
+                    print(f"  {e.time_s:7.2f} s {e.kind}: {e.message}")
+            figures = _figures(rows, follower.target_distance_m, target_h)
+            figures["mpc_statuses"] = dict(follower.mpc_statuses)
+            figures["end_reason"] = reason
+            print(json.dumps(figures, indent=2))
+            if args.report:
+                with open(args.report, "w", encoding="utf-8") as fh:
+                    json.dump(figures, fh, indent=2)
+        except FlightstackError as exc:
+            raise UserError(f"flight stack: {exc}", 5) from exc
+        finally:
+            await vehicle.close()
+    finally:
+        receiver.close()
+    return 0
