@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import socket
 import time
 from collections.abc import Iterator
 
@@ -20,6 +21,9 @@ class GroundStation:
             f"udpin:127.0.0.1:{port}", source_system=system_id, source_component=190, dialect="development"
         )
         self.mav = self.conn.mav
+        # A mock at speedup K sends ~400*K messages/s; a large buffer keeps the kernel from dropping
+        # datagrams (an ACK among them) while the test thread is busy.
+        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024 * 1024)
         self.texts: list[str] = []
 
     def close(self) -> None:

@@ -43,7 +43,8 @@ def _airborne_in_offboard(ap, gcs, until) -> SetpointStream:
     gcs.wait_heartbeat()
     gcs.wait_ready()
     stream = SetpointStream(gcs, 0.0, 0.0, -3.0).start()
-    assert gcs.set_mode(6, 0) == [0, 0]
+    assert gcs.set_mode(6, 0)[-1:] == [0]  # (the two-ACK pattern itself is checked in test_wire_protocol)
+    assert until(lambda: ap.snapshot().mode == FlightMode.OFFBOARD, 5)
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
     assert until(lambda: -ap.snapshot().position_ned_m[2] > 2.5, 15)
     return stream
