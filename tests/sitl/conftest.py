@@ -23,7 +23,10 @@ class GroundStation:
         self.mav = self.conn.mav
         # A mock at speedup K sends ~400*K messages/s; a large buffer keeps the kernel from dropping
         # datagrams (an ACK among them) while the test thread is busy.
-        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024 * 1024)
+        try:  # as root the kernel's rmem_max cap can be passed; otherwise take what SO_RCVBUF gives
+            self.conn.port.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 8 * 1024 * 1024)
+        except OSError:
+            self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024 * 1024)
         self.texts: list[str] = []
 
     def close(self) -> None:
