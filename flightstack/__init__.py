@@ -32,15 +32,50 @@ from flightstack.errors import (
 from flightstack.link import LinkEvent, LinkEventKind, check_connection_url
 from flightstack.mission_items import MissionItem
 from flightstack.missions import MissionProgress
-from flightstack.offboard import ExitAction, OffboardConfig, OffboardSession, StreamStats
+from flightstack.offboard import (
+    ExitAction,
+    OffboardConfig,
+    OffboardSession,
+    StreamStats,
+)
 from flightstack.setpoints import Geofence, Setpoint
-from flightstack.state import FlightMode, GlobalPosition, Health, HomePosition, LandedState, VehicleState
+from flightstack.state import (
+    FlightMode,
+    GlobalPosition,
+    Health,
+    HomePosition,
+    LandedState,
+    VehicleState,
+)
 from flightstack.vehicle import GlobalOrigin, Vehicle
 
 __all__ = [
-    "CommandRejected", "ConnectionFailed", "ExitAction", "FlightMode", "FlightstackError", "Geofence", "GlobalOrigin",
-    "GlobalPosition", "Health", "HealthTimeout", "HomePosition", "InvalidMission", "LandedState", "LinkEvent",
-    "LinkEventKind", "MissionError", "MissionItem", "MissionProgress", "ModeChangeRejected", "OffboardConfig",
-    "OffboardSession", "OffboardSessionEnded", "SetpointRejected", "Setpoint", "StreamStats", "Vehicle",
-    "VehicleState", "check_connection_url",
+    "CommandRejected",
+    "ConnectionFailed",
+    "ExitAction",
+    "FlightMode",
+    "FlightstackError",
+    "Geofence",
+    "GlobalOrigin",
+    "GlobalPosition",
+    "Health",
+    "HealthTimeout",
+    "HomePosition",
+    "InvalidMission",
+    "LandedState",
+    "LinkEvent",
+    "LinkEventKind",
+    "MissionError",
+    "MissionItem",
+    "MissionProgress",
+    "ModeChangeRejected",
+    "OffboardConfig",
+    "OffboardSession",
+    "OffboardSessionEnded",
+    "Setpoint",
+    "SetpointRejected",
+    "StreamStats",
+    "Vehicle",
+    "VehicleState",
+    "check_connection_url",
 ]

@@ -54,9 +54,9 @@ def check_mission(items: Sequence[MissionItem]) -> list[MissionItem]:
         if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH and item.frame != MAV_FRAME_MISSION:
             raise InvalidMission(f"item {index}: NAV_RETURN_TO_LAUNCH must use frame {MAV_FRAME_MISSION} "
                                  "(MAV_FRAME_MISSION); PX4 refuses the whole upload otherwise")
-        if item.frame in _GLOBAL_FRAMES and (item.x, item.y) != (0, 0):
-            if not (-900_000_000 <= item.x <= 900_000_000 and -1_800_000_000 <= item.y <= 1_800_000_000):
-                raise InvalidMission(f"item {index}: latitude/longitude out of range ({item.x}, {item.y} in 1e-7 deg)")
+        in_range = -900_000_000 <= item.x <= 900_000_000 and -1_800_000_000 <= item.y <= 1_800_000_000
+        if item.frame in _GLOBAL_FRAMES and (item.x, item.y) != (0, 0) and not in_range:
+            raise InvalidMission(f"item {index}: latitude/longitude out of range ({item.x}, {item.y} in 1e-7 deg)")
     if items and sum(1 for i in items if i.current) != 1:
         raise InvalidMission("exactly one mission item must have current = 1 (normally seq 0)")
     return items

@@ -15,12 +15,14 @@ the stream, so there is no gap in which the offboard failsafe could fire.
 from __future__ import annotations
 
 import asyncio
+import itertools
 import logging
 import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Self
 
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.plugins.offboard import (
@@ -30,9 +32,20 @@ from mavsdk.plugins.offboard import (
     VelocityNedYaw,
 )
 
-from flightstack.errors import CommandRejected, ModeChangeRejected, OffboardSessionEnded, SetpointRejected
+from flightstack.errors import (
+    CommandRejected,
+    ModeChangeRejected,
+    OffboardSessionEnded,
+    SetpointRejected,
+)
 from flightstack.link import LinkEventKind, LinkMonitor
-from flightstack.setpoints import Geofence, Setpoint, check_setpoint, make_setpoint, velocity_leaves_fence
+from flightstack.setpoints import (
+    Geofence,
+    Setpoint,
+    check_setpoint,
+    make_setpoint,
+    velocity_leaves_fence,
+)
 from flightstack.state import FlightMode
 from flightstack.telemetry import TelemetryCache
 
@@ -90,11 +103,11 @@ def stream_stats(send_times_s: list[float]) -> StreamStats:
     """Rate and interval jitter from monotonic send times."""
     if len(send_times_s) < 2:
         return StreamStats(len(send_times_s), 0.0, math.nan, math.nan, math.nan, math.nan)
-    intervals = sorted(b - a for a, b in zip(send_times_s, send_times_s[1:]))
+    intervals = sorted(b - a for a, b in itertools.pairwise(send_times_s))
     duration = send_times_s[-1] - send_times_s[0]
 
     def pct(q: float) -> float:
-        return intervals[min(len(intervals) - 1, int(round(q * (len(intervals) - 1))))] * 1000.0
+        return intervals[min(len(intervals) - 1, round(q * (len(intervals) - 1)))] * 1000.0
 
     return StreamStats(len(send_times_s), duration, (len(send_times_s) - 1) / duration if duration > 0 else math.nan,
                        pct(0.5), pct(0.99), intervals[-1] * 1000.0)
@@ -203,15 +216,24 @@ class OffboardSession:
         """Wait until the session stops commanding; returns the reason (None on timeout)."""
         try:
             await asyncio.wait_for(self._ended.wait(), timeout_s)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             return None
         return self.end_reason
+
+    async def abort(self, reason: str) -> None:
+        """End the session from outside the block (e.g. the vehicle is closing): Hold first, then stop."""
+        if self.active:
+            try:
+                await self._leave_safely()
+            except Exception:
+                log.exception("could not leave offboard cleanly (%s)", reason)
+        await self._end(self.end_reason or reason)
 
     def stats(self) -> StreamStats:
         return stream_stats(list(self.send_times_s))
 
     # --- lifecycle -------------------------------------------------------------------------------
-    async def __aenter__(self) -> "OffboardSession":
+    async def __aenter__(self) -> Self:
         state = self._cache.state()
         if not state.armed:
             raise CommandRejected("offboard needs an armed vehicle: arm and take off first")

@@ -39,7 +39,7 @@ class FlightMode(Enum):
     RATTITUDE = "RATTITUDE"
 
     @classmethod
-    def from_mavsdk(cls, mode: object) -> "FlightMode":
+    def from_mavsdk(cls, mode: object) -> FlightMode:
         name = getattr(mode, "name", str(mode))
         return cls.__members__.get(name, cls.UNKNOWN)
 
@@ -52,7 +52,7 @@ class LandedState(Enum):
     LANDING = "LANDING"
 
     @classmethod
-    def from_mavsdk(cls, state: object) -> "LandedState":
+    def from_mavsdk(cls, state: object) -> LandedState:
         name = getattr(state, "name", str(state))
         return cls.__members__.get(name, cls.UNKNOWN)
 

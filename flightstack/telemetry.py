@@ -17,7 +17,14 @@ from collections import deque
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, replace
 
-from flightstack.state import FlightMode, GlobalPosition, Health, HomePosition, LandedState, VehicleState
+from flightstack.state import (
+    FlightMode,
+    GlobalPosition,
+    Health,
+    HomePosition,
+    LandedState,
+    VehicleState,
+)
 
 log = logging.getLogger("flightstack.telemetry")
 
@@ -103,7 +110,7 @@ class TelemetryCache:
                 return None
             try:
                 await asyncio.wait_for(self._changed.wait(), min(remaining, 0.5))
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
 
     async def texts_after(self, since_s: float, timeout_s: float = 0.5) -> list[str]:
@@ -117,7 +124,7 @@ class TelemetryCache:
         while not self.status_texts(since_s) and loop.time() < deadline:
             try:
                 await asyncio.wait_for(self._changed.wait(), deadline - loop.time())
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 break
         return self.status_texts(since_s)
 

@@ -14,8 +14,10 @@ import asyncio
 import logging
 import math
 import time
+import weakref
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, replace
+from typing import Self
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
@@ -68,13 +70,14 @@ class Vehicle:
         self.link = LinkMonitor(self._cache, link_loss_timeout_s)
         self.missions = Missions(self._mission_raw, self._cache, self._change_mode)
         self._closed = False
+        self._sessions: weakref.WeakSet[OffboardSession] = weakref.WeakSet()
 
     # --- connection ---------------------------------------------------------------------------
     @classmethod
     async def connect(cls, url: str = "udpin://0.0.0.0:14540", timeout_s: float = 10.0, *,
                       wait_healthy: bool = True, health_timeout_s: float = 30.0,
                       link_loss_timeout_s: float = 1.5, mode_timeout_s: float = 4.0,
-                      ground_station: bool = False) -> "Vehicle":
+                      ground_station: bool = False) -> Vehicle:
         """Connect, discover the autopilot and (by default) wait until it can fly.
 
         ``url``: MAVSDK connection URL (``udpin://0.0.0.0:14540`` for PX4 SITL,
@@ -106,6 +109,8 @@ class Vehicle:
         if self._closed:
             return
         self._closed = True
+        for session in list(self._sessions):
+            await session.abort("vehicle closed")  # no stream may outlive the MAVSDK instance
         await self.link.stop()
         await self._cache.stop()
         for plugin in (self._telemetry, self._action, self._mission_raw):
@@ -115,7 +120,7 @@ class Vehicle:
                 log.debug("plugin destroy failed", exc_info=True)
         self._mavsdk.destroy()
 
-    async def __aenter__(self) -> "Vehicle":
+    async def __aenter__(self) -> Self:
         return self
 
     async def __aexit__(self, *exc: object) -> None:
@@ -158,7 +163,7 @@ class Vehicle:
         """
         try:
             origin = await asyncio.wait_for(self._telemetry.get_gps_global_origin(), timeout_s)
-        except (MavsdkError, asyncio.TimeoutError) as exc:
+        except (TimeoutError, MavsdkError) as exc:
             raise CommandRejected("the autopilot did not report its GPS global origin", result=_result_name(exc),
                                   status_texts=self.status_texts()[-5:]) from exc
         return GlobalOrigin(float(origin.latitude_deg), float(origin.longitude_deg), float(origin.altitude_m))
@@ -258,4 +263,6 @@ class Vehicle:
             changes["rate_hz"] = rate_hz
         if changes:
             cfg = replace(cfg, **changes)
-        return OffboardSession(self.system, self._action, self._cache, self.link, cfg, initial)
+        session = OffboardSession(self.system, self._action, self._cache, self.link, cfg, initial)
+        self._sessions.add(session)
+        return session

@@ -63,7 +63,7 @@ class WireSniffer:
         while not self._stop.is_set():
             try:
                 data, addr = self.sock.recvfrom(65535)
-            except (socket.timeout, OSError):
+            except (TimeoutError, OSError):
                 continue
             if addr == self.mock_addr:
                 self._send(data, self.mavsdk_addr)
@@ -81,7 +81,7 @@ class WireSniffer:
     def _inspect(self, data: bytes) -> None:
         try:
             msgs = self.parser.parse_buffer(data) or []
-        except Exception:
+        except Exception:  # noqa: BLE001 - a garbled datagram is counted, never fatal to the relay
             self.bad_datagrams += 1
             return
         now = time.monotonic()

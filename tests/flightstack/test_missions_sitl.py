@@ -33,7 +33,7 @@ async def test_upload_download_fly_with_progress_then_clear(sitl):
         items = _square(home.latitude_deg, home.longitude_deg)
         await vehicle.missions.upload(items)
         downloaded = await vehicle.missions.download()
-        key = lambda i: (i.seq, i.frame, i.command, i.x, i.y, round(i.z, 3))  # noqa: E731
+        key = lambda i: (i.seq, i.frame, i.command, i.x, i.y, round(i.z, 3))
         assert [key(i) for i in downloaded] == [key(i) for i in items]
         assert all(isinstance(i, MissionItem) for i in downloaded)
 
@@ -61,7 +61,7 @@ async def test_upload_download_fly_with_progress_then_clear(sitl):
 
 
 async def test_a_malformed_mission_is_refused_before_upload(sitl):
-    ap, instance = sitl(speedup=5.0)
+    _ap, instance = sitl(speedup=5.0)
     vehicle = await Vehicle.connect(f"udpin://0.0.0.0:{14540 + instance}", timeout_s=10.0)
     try:
         home = vehicle.state().home

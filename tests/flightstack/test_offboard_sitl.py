@@ -8,7 +8,14 @@ import time
 
 import pytest
 
-from flightstack import FlightMode, Geofence, OffboardSessionEnded, SetpointRejected, Vehicle, CommandRejected
+from flightstack import (
+    CommandRejected,
+    FlightMode,
+    Geofence,
+    OffboardSessionEnded,
+    SetpointRejected,
+    Vehicle,
+)
 from sitl.px4_modes import FlightMode as Px4Mode
 
 pytestmark = pytest.mark.timeout(150)
@@ -107,7 +114,7 @@ async def test_a_planner_that_blocks_for_two_seconds_does_not_trip_the_offboard_
             await asyncio.to_thread(time.sleep, 2.0)  # a slow planner awaiting its solver
             assert session.active and ap.snapshot().mode == Px4Mode.OFFBOARD and not ap.snapshot().failsafe
             await session.set(position_ned_m=(3.0, 3.0, -3.3))
-            time.sleep(2.0)  # a planner that blocks the event loop itself: MAVSDK's own 20 Hz re-send covers it
+            time.sleep(2.0)  # noqa: ASYNC251 - on purpose: a planner that blocks the event loop itself: MAVSDK's own 20 Hz re-send covers it
             await asyncio.sleep(0.2)
             assert session.active and ap.snapshot().mode == Px4Mode.OFFBOARD and not ap.snapshot().failsafe
             assert await session.wait_until_reached((3.0, 3.0, -3.3), 0.6, 20.0)
@@ -183,3 +190,22 @@ async def test_offboard_is_refused_while_disarmed_and_nothing_is_streamed(sitl, 
         assert ap.snapshot().mode != Px4Mode.OFFBOARD
     finally:
         await vehicle.close()
+
+
+async def test_closing_the_vehicle_inside_a_session_leaves_it_holding(sitl, sniffer_factory):
+    ap, _, vehicle, sniffer = await _airborne(sitl, sniffer_factory)
+    closed = False
+    try:
+        async with vehicle.offboard(fence=FENCE) as session:
+            await session.set(position_ned_m=(2.0, 0.0, -3.3))
+            await asyncio.sleep(0.5)
+            await vehicle.close()
+            closed = True
+            closed_s = time.monotonic()
+            assert not session.active
+        assert ap.snapshot().mode == Px4Mode.LOITER and not ap.snapshot().failsafe
+        await asyncio.sleep(0.8)
+        assert sniffer.setpoints_between(closed_s + 0.2) == []
+    finally:
+        if not closed:
+            await vehicle.close()

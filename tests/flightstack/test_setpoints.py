@@ -6,7 +6,14 @@ import math
 
 import pytest
 
-from flightstack import ConnectionFailed, Geofence, InvalidMission, MissionItem, SetpointRejected, check_connection_url
+from flightstack import (
+    ConnectionFailed,
+    Geofence,
+    InvalidMission,
+    MissionItem,
+    SetpointRejected,
+    check_connection_url,
+)
 from flightstack.missions import check_mission, from_mavsdk, to_mavsdk
 from flightstack.offboard import OffboardConfig, stream_stats
 from flightstack.setpoints import check_setpoint, make_setpoint
@@ -121,7 +128,7 @@ def _mission():
 def test_mission_round_trips_through_mavsdk_types():
     items = _mission()
     back = [from_mavsdk(to_mavsdk(i)) for i in items]
-    key = lambda i: (i.seq, i.frame, i.command, i.current, i.x, i.y, i.z)  # noqa: E731
+    key = lambda i: (i.seq, i.frame, i.command, i.current, i.x, i.y, i.z)
     assert [key(i) for i in back] == [key(i) for i in items]
 
 

@@ -107,7 +107,7 @@ async def test_takeoff_needs_arming_and_a_sane_altitude(sitl):
 
 async def test_a_refused_mode_change_is_caught_although_mavsdk_reports_success(sitl):
     """PX4's first ACK to DO_SET_MODE is always ACCEPTED; the refusal is only visible in telemetry."""
-    ap, instance = sitl(speedup=5.0)
+    _ap, instance = sitl(speedup=5.0)
     vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0, mode_timeout_s=1.5)
     try:
         await vehicle.arm()
