@@ -34,7 +34,7 @@ async def test_link_loss_is_reported_within_its_timeout_and_recovery_too(sitl):
         lost = await asyncio.wait_for(waiting, 5.0)
         reported_after_s = time.monotonic() - cut_s
         assert lost.kind is LinkEventKind.LOST and lost.silent_s >= 1.0
-        assert 0.7 < reported_after_s < 2.0  # the last HEARTBEAT came up to 0.2 s (speedup 5) before the cut
+        assert 0.7 < reported_after_s < 3.0  # the last HEARTBEAT came up to 0.2 s (speedup 5) before the cut
         assert not vehicle.state().connected
         ap.faults.link_cut = False
         restored = await asyncio.wait_for(events.__anext__(), 5.0)

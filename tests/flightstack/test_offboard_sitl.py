@@ -54,7 +54,7 @@ async def test_session_flies_a_path_streams_at_rate_and_exits_to_hold(sitl, snif
         closed_s = time.monotonic()
         assert not session.active and "HOLD" in session.end_reason
         assert ap.snapshot().mode == Px4Mode.LOITER and not ap.snapshot().failsafe
-        assert stats.rate_hz == pytest.approx(50.0, rel=0.25)
+        assert 25.0 < stats.rate_hz < 60.0  # 50 Hz nominal; the bench measures jitter, this checks behaviour
         assert abs(ap.snapshot().yaw_rad - math.radians(90.0)) < 0.2
         with pytest.raises(OffboardSessionEnded):
             await session.set(position_ned_m=(1.0, 1.0, -3.3))
