@@ -75,6 +75,7 @@ class FollowerConfig:
     band: BandConfig = field(default_factory=BandConfig)
     estimator: VipEstimatorConfig = field(default_factory=VipEstimatorConfig)
     horizon_steps: int = 20
+    predict_turns: bool = False  # constant-turn VIP prediction (better behind angle, worse distance/yaw; see docs)
 
     def __post_init__(self) -> None:
         if not (0 < self.mpc_rate_hz <= self.setpoint_rate_hz):
@@ -283,6 +284,7 @@ class Follower:
             vip_heading_rad=self._reference_heading(est), vip_height_m=cfg.vip.height_m,
             target_distance_m=self.target_distance_m, target_height_above_head_m=self.target_height_above_head_m,
             band=band, obstacles=self.obstacles,
+            vip_turn_rate_rad_s=est.turn_rate_rad_s if cfg.predict_turns else 0.0,
         )
         plan = self.mpc.solve(inp)
         self.last_plan = plan

@@ -39,7 +39,7 @@ import numpy as np
 
 from controllers.geometry import Band
 
-__all__ = ["MpcConfig", "MpcProblemInput", "MpcResult", "MpcFollower", "KeepOutCircle", "BAND_ROWS"]
+__all__ = ["MpcConfig", "MpcProblemInput", "MpcResult", "MpcFollower", "KeepOutCircle", "BAND_ROWS", "predict_vip_path"]
 
 #: The band always has this many half-planes (``derive_band`` builds 10).
 BAND_ROWS = 10
@@ -96,6 +96,7 @@ class MpcConfig:
     osqp_max_iter: int = 4000
     osqp_eps: float = 1e-4
     fallback_plan_max_age_s: float = 0.5
+    max_predicted_turn_rad: float = math.radians(90.0)
 
     @property
     def horizon_s(self) -> float:
@@ -127,6 +128,7 @@ class MpcProblemInput:
     band: Band | None = None
     obstacles: list[KeepOutCircle] = field(default_factory=list)
     lateral_offset_m: float = 0.0
+    vip_turn_rate_rad_s: float = 0.0  # > 0: turning right; the prediction follows an arc
 
 
 @dataclass
@@ -176,6 +178,26 @@ class MpcResult:
     _step_s: float = 0.1
 
 
+def predict_vip_path(position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray, heading_rad: float, turn_rate_rad_s: float,
+                     times_s: np.ndarray, max_turn_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """VIP positions, velocities and reference headings at ``times_s`` ahead.
+
+    Constant velocity when ``turn_rate_rad_s`` is 0; otherwise a constant-turn
+    arc (the velocity and the reference heading rotate together), with the
+    total predicted turn capped at ``max_turn_rad`` (a walker finishes a turn).
+    """
+    t = np.asarray(times_s, dtype=float)
+    turn = np.clip(turn_rate_rad_s * t, -max_turn_rad, max_turn_rad)
+    c, s_ = np.cos(turn), np.sin(turn)
+    v = np.asarray(velocity_ned_m_s, dtype=float)
+    vel = np.stack([c * v[0] - s_ * v[1], s_ * v[0] + c * v[1], np.full_like(t, v[2])], axis=1)
+    dt = np.diff(np.concatenate([[0.0], t]))
+    # trapezoidal integration of the rotating velocity (exact for straight lines)
+    prev = np.concatenate([v[None, :], vel[:-1]], axis=0)
+    pos = np.asarray(position_ned_m, dtype=float)[None, :] + np.cumsum(0.5 * (prev + vel) * dt[:, None], axis=0)
+    return pos, vel, heading_rad + turn
+
+
 def _unit_polygon(sides: int) -> np.ndarray:
     angles = np.arange(sides) * 2 * math.pi / sides
     return np.stack([np.cos(angles), np.sin(angles)], axis=1)
@@ -196,9 +218,9 @@ class MpcFollower:
         # --- parameters -----------------------------------------------------------
         x0 = ca.SX.sym("x0", nx)
         u_prev = ca.SX.sym("u_prev", nu)
-        vip_p = ca.SX.sym("vip_p", 3)
-        vip_v = ca.SX.sym("vip_v", 3)
-        head = ca.SX.sym("head", 2)  # unit vector of the VIP's heading (north, east)
+        vip_path = ca.SX.sym("vip_path", 3, n)  # predicted VIP position at each step
+        vip_vel = ca.SX.sym("vip_vel", 3, n)  # predicted VIP velocity at each step
+        heads = ca.SX.sym("heads", 2, n)  # unit vector of the reference heading at each step
         target = ca.SX.sym("target", 3)  # d*, h'*, lateral*
         vip_h = ca.SX.sym("vip_h", 1)
         band_a = ca.SX.sym("band_a", BAND_ROWS, 2)
@@ -209,7 +231,7 @@ class MpcFollower:
         circ_normal = ca.SX.sym("circ_normal", 2, n * n_circ)  # per step, per circle
         circ_rhs = ca.SX.sym("circ_rhs", n * n_circ)  # normal . centre + radius
         range_dir = ca.SX.sym("range_dir", 2, n)  # unit VIP -> drone, from the previous plan
-        params = [x0, u_prev, vip_p, vip_v, head, target, vip_h, ca.vec(band_a), band_b, lat_max, yaw_ref,
+        params = [x0, u_prev, ca.vec(vip_path), ca.vec(vip_vel), ca.vec(heads), target, vip_h, ca.vec(band_a), band_b, lat_max, yaw_ref,
                   ca.vec(circ_normal), circ_rhs, ca.vec(range_dir)]
         self._param_sizes = [int(p.numel()) for p in params]
         p_all = ca.vertcat(*params)
@@ -244,7 +266,6 @@ class MpcFollower:
         cost = 0
         poly = _unit_polygon(_POLY_SIDES)
         poly_scale = math.cos(math.pi / _POLY_SIDES)  # vertices on the disc: norm <= limit exactly
-        normal_lat = ca.vertcat(-head[1], head[0])
         x_prev = x0
         u_last = u_prev
         inf = ca.inf
@@ -252,7 +273,10 @@ class MpcFollower:
             xk, uk = xs[:, k], us[:, k]
             g_eq.append(xk - f(x_prev, uk))
             t_k = (k + 1) * dt
-            vip_k = vip_p + vip_v * t_k
+            vip_k = vip_path[:, k]
+            vip_v = vip_vel[:, k]
+            head = heads[:, k]
+            normal_lat = ca.vertcat(-head[1], head[0])
             pk, vk = xk[0:3], xk[3:6]
             rel = vip_k[0:2] - pk[0:2]
             # horizontal range to the VIP, linearised along the previous plan's direction
@@ -403,12 +427,14 @@ class MpcFollower:
         vip_p = np.asarray(inp.vip_position_ned_m, dtype=float)
         vip_v = np.asarray(inp.vip_velocity_ned_m_s, dtype=float)
         head = np.array([math.cos(inp.vip_heading_rad), math.sin(inp.vip_heading_rad)])
-        normal = np.array([-head[1], head[0]])
         target = np.array([inp.target_distance_m, inp.target_height_above_head_m, inp.lateral_offset_m])
         dt = cfg.step_s
         t_k = (np.arange(n) + 1) * dt
-        vip_k = vip_p[None, :] + vip_v[None, :] * t_k[:, None]
-        ref_k = np.column_stack([vip_k[:, 0:2] - target[0] * head + target[2] * normal,
+        vip_k, vel_k, psi_k = predict_vip_path(vip_p, vip_v, inp.vip_heading_rad, inp.vip_turn_rate_rad_s, t_k,
+                                               cfg.max_predicted_turn_rad)
+        heads_k = np.stack([np.cos(psi_k), np.sin(psi_k)], axis=1)
+        normals_k = np.stack([-heads_k[:, 1], heads_k[:, 0]], axis=1)
+        ref_k = np.column_stack([vip_k[:, 0:2] - target[0] * heads_k + target[2] * normals_k,
                                  vip_k[:, 2] - inp.vip_height_m - target[1]])
         if self._z_warm is not None:
             xs_prev, _ = self._unpack(self._z_warm, x0)
@@ -437,7 +463,7 @@ class MpcFollower:
             fallback_dir = ref_k[:, 0:2] - c_k
             fb_norm = np.linalg.norm(fallback_dir, axis=1)
             use_fb = dist < 1e-3
-            away[use_fb] = np.where(fb_norm[use_fb, None] > 1e-3, fallback_dir[use_fb], -head)
+            away[use_fb] = np.where(fb_norm[use_fb, None] > 1e-3, fallback_dir[use_fb], -heads_k[use_fb])
             unit = away / np.linalg.norm(away, axis=1, keepdims=True)
             idx = np.arange(n) * self._n_circ + j
             normals[:, idx] = unit.T
@@ -446,7 +472,7 @@ class MpcFollower:
         # range directions (VIP -> drone) about the linearisation point; behind the VIP if too close
         away = lin_k[:, 0:2] - vip_k[:, 0:2]
         dist = np.linalg.norm(away, axis=1)
-        away[dist < 0.5] = -head
+        away[dist < 0.5] = -heads_k[dist < 0.5]
         range_dir = (away / np.linalg.norm(away, axis=1, keepdims=True)).T
 
         # yaw references: bearing from the linearisation point to the VIP, unwrapped near current yaw
@@ -461,7 +487,8 @@ class MpcFollower:
             yaw_ref[k] = prev
 
         p_vec = np.concatenate([
-            x0, self._u_prev, vip_p, vip_v, head, target, [inp.vip_height_m], band_a.reshape(-1, order="F"), band_b,
+            x0, self._u_prev, vip_k.T.reshape(-1, order="F"), vel_k.T.reshape(-1, order="F"),
+            heads_k.T.reshape(-1, order="F"), target, [inp.vip_height_m], band_a.reshape(-1, order="F"), band_b,
             [cfg.max_lateral_offset_m], yaw_ref, normals.reshape(-1, order="F"), rhs, range_dir.reshape(-1, order="F"),
         ])
         hess, grad, a_mat, lba, uba = self._qp_data(p_vec)

@@ -34,6 +34,8 @@ class VipEstimatorConfig:
     min_walking_speed_m_s: float = 0.35
     max_heading_rate_rad_s: float = math.radians(35.0)
     gate_sigma: float = 6.0
+    turn_rate_time_constant_s: float = 0.4
+    max_turn_rate_rad_s: float = math.radians(90.0)
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,7 @@ class VipEstimate:
     heading_rad: float  # the smoothed, rate-limited heading ("behind" is opposite to it)
     position_std_m: float
     age_s: float  # time since the last accepted fix
+    turn_rate_rad_s: float = 0.0  # low-passed rate of the velocity direction (0 unless walking)
 
     @property
     def speed_m_s(self) -> float:
@@ -61,6 +64,9 @@ class VipEstimator:
         self._last_fix_s: float | None = None
         self._heading: float | None = None
         self._heading_t: float | None = None
+        self._raw_heading: float | None = None
+        self._raw_heading_t: float | None = None
+        self._turn_rate = 0.0
         self.rejected_count = 0
         self.fix_count = 0
 
@@ -139,10 +145,27 @@ class VipEstimator:
         self._update_heading(t_s, heading_rad)
         return True
 
-    def _update_heading(self, t_s: float, heading_hint_rad: float | None) -> None:
+    def _update_turn_rate(self, t_s: float, speed: float) -> None:
+        """Low-passed rate of the velocity direction: how fast the VIP is turning now."""
+        cfg = self.config
+        if speed < cfg.min_walking_speed_m_s:
+            self._raw_heading = None
+            self._turn_rate = 0.0
+            return
+        raw = math.atan2(self._x[4], self._x[3])
+        if self._raw_heading is not None and t_s > self._raw_heading_t:
+            dt = t_s - self._raw_heading_t
+            rate = math.remainder(raw - self._raw_heading, 2 * math.pi) / dt
+            k = min(1.0, dt / cfg.turn_rate_time_constant_s)
+            self._turn_rate += k * (float(np.clip(rate, -cfg.max_turn_rate_rad_s, cfg.max_turn_rate_rad_s)) - self._turn_rate)
+        self._raw_heading, self._raw_heading_t = raw, t_s
+
+    def _update_heading(self, t_s: float, heading_hint_rad: float | None, new_fix: bool = True) -> None:
         cfg = self.config
         v = self._x[3:5]
         speed = float(np.linalg.norm(v))
+        if new_fix:
+            self._update_turn_rate(t_s, speed)
         if speed >= cfg.min_walking_speed_m_s:
             wanted = math.atan2(v[1], v[0])
         elif heading_hint_rad is not None and math.isfinite(heading_hint_rad) and self._heading is None:
@@ -170,9 +193,10 @@ class VipEstimator:
         heading = self._heading
         if heading is None:
             heading = math.atan2(vel[1], vel[0]) if np.linalg.norm(vel[:2]) > 1e-6 else 0.0
-        return VipEstimate(t_s, pos, vel, float(heading), math.sqrt(max(pos_var, 0.0)), t_s - (self._last_fix_s or t_s))
+        return VipEstimate(t_s, pos, vel, float(heading), math.sqrt(max(pos_var, 0.0)), t_s - (self._last_fix_s or t_s),
+                           self._turn_rate)
 
     def advance_heading(self, t_s: float) -> None:
         """Let the rate-limited heading keep turning between fixes (called by the follower)."""
         if self._t is not None:
-            self._update_heading(t_s, None)
+            self._update_heading(t_s, None, new_fix=False)
