@@ -48,6 +48,7 @@ class Subcommand:
 
 
 SUBCOMMANDS: tuple[Subcommand, ...] = (
+    Subcommand("simulate", "mission.simulate_cli", "a whole guided walk: OSM route, mock PX4, MAVSDK, MPC follower, camera"),
     Subcommand("sitl", "sitl.cli", "run the PX4-faithful mock autopilot (MAVLink over UDP)"),
     Subcommand("plan", "mission.plan_cli", "plan a walking route on OpenStreetMap and export it"),
     Subcommand("perceive", "perception.perceive_cli", "run the local planner on images, video or a camera"),

@@ -64,8 +64,9 @@ class MavlinkLink:
         self.remote = (host, remote_port)
         self.faults = faults or FaultInjection()
         self.stats = LinkStats()
+        # No SO_REUSEADDR: on Linux it would let a second mock bind the same UDP port and
+        # silently steal half the traffic; a clear "port in use" error is what PX4 gives too.
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             self._sock.bind(("0.0.0.0", local_port))
         except OSError as exc:

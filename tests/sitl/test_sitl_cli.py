@@ -59,3 +59,15 @@ def test_sitl_ctrl_c_stops_cleanly():
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0 and "Traceback" not in out
+
+
+def test_a_second_mock_on_the_same_instance_is_refused_clearly():
+    from sitl import MockAutopilot, SitlConfig
+
+    first = MockAutopilot(SitlConfig(instance=7)).start()
+    try:
+        proc = subprocess.run([sys.executable, "-m", "mission.cli", "sitl", "--instance", "7"], capture_output=True, text=True, timeout=30, check=False)
+    finally:
+        first.stop()
+    assert proc.returncode == 2
+    assert "cannot bind UDP port" in proc.stderr and "Traceback" not in proc.stderr
