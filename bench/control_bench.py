@@ -24,17 +24,22 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from controllers.evaluation import PX4_FOLLOW_ME_10HZ, follow_metrics, plot_runs, run_closed_loop  # noqa: E402
-from controllers.follower import Follower, FollowerConfig, VehicleKinematics  # noqa: E402
-from controllers.geometry import derive_band, paper_segment, plot_band  # noqa: E402
-from controllers.mpc import MpcFollower, MpcProblemInput  # noqa: E402
-from controllers.smoothing import MotionLimits, SetpointSmoother, follower_limits  # noqa: E402
-from sitl.walker import Walker, px4_followme_walk  # noqa: E402
+from controllers.evaluation import (
+    PX4_FOLLOW_ME_10HZ,
+    follow_metrics,
+    plot_runs,
+    run_closed_loop,
+)
+from controllers.follower import Follower, FollowerConfig, VehicleKinematics
+from controllers.geometry import derive_band, paper_segment, plot_band
+from controllers.mpc import MpcFollower, MpcProblemInput
+from controllers.smoothing import MotionLimits, SetpointSmoother, follower_limits
+from sitl.walker import Walker, px4_followme_walk
 
 
 def _stats(samples_s: list[float], scale: float) -> dict[str, float]:
     a = np.asarray(samples_s) * scale
-    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max()), "n": int(len(a))}
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max()), "n": len(a)}
 
 
 def mpc_solve_times(horizon: int, cold: bool = False, solver: str = "osqp", walk_s: float | None = None) -> dict:
@@ -111,8 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     walk_s = 25.0 if args.quick else None
     results: dict = {}
 
-    jobs = [(f"mpc_osqp_warm_N{n}", dict(horizon=n)) for n in (10, 20, 40)]
-    jobs += [("mpc_osqp_cold_N20", dict(horizon=20, cold=True)), ("mpc_proxqp_warm_N20", dict(horizon=20, solver="proxqp"))]
+    jobs = [(f"mpc_osqp_warm_N{n}", {"horizon": n}) for n in (10, 20, 40)]
+    jobs += [("mpc_osqp_cold_N20", {"horizon": 20, "cold": True}), ("mpc_proxqp_warm_N20", {"horizon": 20, "solver": "proxqp"})]
     for name, kw in tqdm(jobs, desc="MPC solve times", unit="config"):
         results[name] = mpc_solve_times(walk_s=walk_s, **kw)
     results["ruckig_step_us"] = ruckig_step_times(5000 if args.quick else 20000)

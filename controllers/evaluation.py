@@ -41,8 +41,16 @@ from controllers.geometry import derive_band
 from controllers.smoothing import MotionLimits
 from controllers.vip_estimator import VipEstimator
 
-__all__ = ["PdFollower", "RunLog", "run_closed_loop", "follow_metrics", "plot_runs", "PX4_FOLLOW_ME_10HZ", "PX4_FOLLOW_ME_1HZ",
-           "PX4_FOLLOW_ME_NOISY"]
+__all__ = [
+    "PX4_FOLLOW_ME_1HZ",
+    "PX4_FOLLOW_ME_10HZ",
+    "PX4_FOLLOW_ME_NOISY",
+    "PdFollower",
+    "RunLog",
+    "follow_metrics",
+    "plot_runs",
+    "run_closed_loop",
+]
 
 #: PX4 Follow-Me on real PX4 SITL (px4-facts.md, last section): FLW_TGT_DST 5 m, FLW_TGT_HT 5 m.
 PX4_FOLLOW_ME_1HZ = {
@@ -310,7 +318,7 @@ def _time_back_after_turn(log: RunLog, legs: list, fp_err: np.ndarray, tol_m: fl
     i0 = int(start[0])
     t0 = log.t[i0]
     ok = fp_err < tol_m
-    need = int(round(hold_s / np.median(np.diff(log.t))))
+    need = round(hold_s / float(np.median(np.diff(log.t))))
     for i in range(i0, len(ok) - need):
         if ok[i:i + need].all():
             return float(log.t[i] - t0)

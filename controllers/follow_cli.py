@@ -23,6 +23,7 @@ import logging
 import math
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -93,7 +94,7 @@ def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: floa
     bearing = np.degrees(np.arctan2(-rel[:, 1], -rel[:, 0]))
     yaw_err = np.abs((np.degrees(yaw) - bearing + 180.0) % 360.0 - 180.0)
     return {
-        "samples": int(len(t)), "duration_s": float(t[-1] - t[0]),
+        "samples": len(t), "duration_s": float(t[-1] - t[0]),
         "distance_rms_m": float(np.sqrt(np.mean((dist - target_d) ** 2))), "distance_min_m": float(dist.min()),
         "distance_max_m": float(dist.max()), "height_rms_m": float(np.sqrt(np.mean((height - target_h) ** 2))),
         "behind_angle_rms_deg": float(np.sqrt(np.mean(ang**2))), "behind_angle_max_deg": float(ang.max()),
@@ -104,7 +105,12 @@ def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: floa
 
 async def _follow(args: argparse.Namespace) -> int:
     from controllers.follow_target import FollowTargetReceiver
-    from controllers.follower import VIP_LOST, Follower, FollowerConfig, VehicleKinematics
+    from controllers.follower import (
+        VIP_LOST,
+        Follower,
+        FollowerConfig,
+        VehicleKinematics,
+    )
     from controllers.smoothing import MotionLimits
     from flightstack import FlightstackError, Vehicle
     from mission.geodesy import LocalFrame
@@ -198,8 +204,7 @@ async def _follow(args: argparse.Namespace) -> int:
             figures["end_reason"] = reason
             print(json.dumps(figures, indent=2))
             if args.report:
-                with open(args.report, "w", encoding="utf-8") as fh:
-                    json.dump(figures, fh, indent=2)
+                Path(args.report).write_text(json.dumps(figures, indent=2), encoding="utf-8")
         except FlightstackError as exc:
             raise UserError(f"flight stack: {exc}", 5) from exc
         finally:

@@ -17,7 +17,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
-__all__ = ["TargetFix", "FollowTargetReceiver", "to_pymavlink_url"]
+__all__ = ["FollowTargetReceiver", "TargetFix", "to_pymavlink_url"]
 
 # FOLLOW_TARGET.est_capabilities bits (MAVLink common.xml)
 CAP_POS, CAP_VEL = 1, 2

@@ -39,11 +39,22 @@ import numpy as np
 
 from controllers.camera import CameraModel
 from controllers.geometry import Band, BandConfig, VipModel, derive_band
-from controllers.mpc import KeepOutCircle, MpcConfig, MpcFollower, MpcProblemInput, MpcResult
-from controllers.smoothing import MotionLimits, Setpoint, SetpointSmoother, follower_limits
+from controllers.mpc import (
+    KeepOutCircle,
+    MpcConfig,
+    MpcFollower,
+    MpcProblemInput,
+    MpcResult,
+)
+from controllers.smoothing import (
+    MotionLimits,
+    Setpoint,
+    SetpointSmoother,
+    follower_limits,
+)
 from controllers.vip_estimator import VipEstimate, VipEstimator, VipEstimatorConfig
 
-__all__ = ["FollowerConfig", "FollowerEvent", "Follower", "VehicleKinematics", "APPROACH", "FOLLOW", "VIP_LOST", "STOP"]
+__all__ = ["APPROACH", "FOLLOW", "STOP", "VIP_LOST", "Follower", "FollowerConfig", "FollowerEvent", "VehicleKinematics"]
 
 log = logging.getLogger(__name__)
 
@@ -96,7 +107,7 @@ class VehicleKinematics:
     yaw_rad: float
 
     @classmethod
-    def of(cls, state) -> "VehicleKinematics":
+    def of(cls, state) -> VehicleKinematics:
         """From any object with time_s, position_ned_m, velocity_ned_m_s, yaw_rad (e.g. sitl TruthState)."""
         return cls(float(state.time_s), np.asarray(state.position_ned_m, float), np.asarray(state.velocity_ned_m_s, float),
                    float(state.yaw_rad))
@@ -210,7 +221,7 @@ class Follower:
         self._event(vehicle.time_s, "state_change", f"started in {self.state}")
 
     def _begin_hold(self, climb_m: float) -> None:
-        p, v, a = self.smoother.state
+        p, v, _a = self.smoother.state
         # where a jerk-limited brake ends, roughly: p + v * t_stop / 2
         t_stop = np.abs(v[:3]) / max(1e-3, self.limits.max_accel_xy_m_s2 / math.sqrt(2)) + 0.5
         hold = p[:3] + 0.5 * v[:3] * t_stop
@@ -229,11 +240,10 @@ class Follower:
         self._check_reanchor(t_s, vehicle)
         self._update_tracking_offset(vehicle)
         est = self.estimator.estimate(t_s)
-        if self.state in (APPROACH, FOLLOW):
-            if est is None or est.age_s > cfg.vip_lost_after_s:
-                self._set_state(t_s, VIP_LOST, "no VIP fix" if est is None else f"no VIP fix for {est.age_s:.1f} s")
-                self._event(t_s, "vip_lost", "holding position and climbing to widen the view")
-                self._begin_hold(climb_m=cfg.lost_climb_m)
+        if self.state in (APPROACH, FOLLOW) and (est is None or est.age_s > cfg.vip_lost_after_s):
+            self._set_state(t_s, VIP_LOST, "no VIP fix" if est is None else f"no VIP fix for {est.age_s:.1f} s")
+            self._event(t_s, "vip_lost", "holding position and climbing to widen the view")
+            self._begin_hold(climb_m=cfg.lost_climb_m)
         if self.state in (VIP_LOST, STOP):
             if self._hold_target is None:
                 self._begin_hold(0.0)

@@ -70,17 +70,17 @@ from scipy.optimize import linprog
 from controllers.camera import CameraModel
 
 __all__ = [
-    "CameraModel",
-    "VipModel",
-    "BandConfig",
+    "PAPER_T_DETECT_S",
     "Band",
+    "BandConfig",
+    "CameraModel",
     "PaperSegment",
     "TargetPoint",
+    "VipModel",
     "derive_band",
     "lookahead_distance_m",
     "paper_segment",
     "plot_band",
-    "PAPER_T_DETECT_S",
 ]
 
 #: Detection latency from the paper's DNN table (90th percentile, RTX 3060),

@@ -39,7 +39,7 @@ import numpy as np
 
 from controllers.geometry import Band
 
-__all__ = ["MpcConfig", "MpcProblemInput", "MpcResult", "MpcFollower", "KeepOutCircle", "BAND_ROWS", "predict_vip_path"]
+__all__ = ["BAND_ROWS", "KeepOutCircle", "MpcConfig", "MpcFollower", "MpcProblemInput", "MpcResult", "predict_vip_path"]
 
 #: The band always has this many half-planes (``derive_band`` builds 10).
 BAND_ROWS = 10
@@ -272,7 +272,6 @@ class MpcFollower:
         for k in range(n):
             xk, uk = xs[:, k], us[:, k]
             g_eq.append(xk - f(x_prev, uk))
-            t_k = (k + 1) * dt
             vip_k = vip_path[:, k]
             vip_v = vip_vel[:, k]
             head = heads[:, k]
@@ -426,7 +425,6 @@ class MpcFollower:
                              [inp.yaw_rad, inp.yaw_rate_rad_s]]).astype(float)
         vip_p = np.asarray(inp.vip_position_ned_m, dtype=float)
         vip_v = np.asarray(inp.vip_velocity_ned_m_s, dtype=float)
-        head = np.array([math.cos(inp.vip_heading_rad), math.sin(inp.vip_heading_rad)])
         target = np.array([inp.target_distance_m, inp.target_height_above_head_m, inp.lateral_offset_m])
         dt = cfg.step_s
         t_k = (np.arange(n) + 1) * dt

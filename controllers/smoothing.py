@@ -32,7 +32,14 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError
+from ruckig import (
+    ControlInterface,
+    InputParameter,
+    OutputParameter,
+    Result,
+    Ruckig,
+    RuckigError,
+)
 
 __all__ = ["MotionLimits", "Setpoint", "SetpointSmoother", "follower_limits"]
 
@@ -59,7 +66,7 @@ class MotionLimits:
                 raise ValueError(f"MotionLimits.{name} must be positive and finite, got {value!r}")
 
     @classmethod
-    def from_px4(cls, params: Any) -> "MotionLimits":
+    def from_px4(cls, params: Any) -> MotionLimits:
         """From PX4 parameters: a mapping by PX4 name (``params["MPC_JERK_AUTO"]``),
         or ``sitl.simulated_vehicle.VehicleLimits`` (attribute names).  Missing
         yaw parameters get PX4's defaults (MPC_YAWRAUTO_MAX 60 deg/s, _ACC 20 deg/s^2)."""
@@ -85,11 +92,11 @@ class MotionLimits:
             max_yaw_accel_rad_s2=math.radians(get("MPC_YAWRAUTO_ACC", "mpc_yawrauto_acc_deg_s2", 20.0)),
         )
 
-    def capped(self, other: "MotionLimits") -> "MotionLimits":
+    def capped(self, other: MotionLimits) -> MotionLimits:
         """Element-wise minimum (the autopilot's limits capped by the follower's)."""
         return MotionLimits(**{k: min(v, getattr(other, k)) for k, v in vars(self).items()})
 
-    def scaled(self, factor: float) -> "MotionLimits":
+    def scaled(self, factor: float) -> MotionLimits:
         return MotionLimits(**{k: v * factor for k, v in vars(self).items()})
 
 

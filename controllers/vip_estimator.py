@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["VipEstimatorConfig", "VipEstimate", "VipEstimator"]
+__all__ = ["VipEstimate", "VipEstimator", "VipEstimatorConfig"]
 
 
 @dataclass(frozen=True)

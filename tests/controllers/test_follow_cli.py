@@ -31,8 +31,8 @@ def _args(**overrides) -> argparse.Namespace:
 
 
 @pytest.mark.parametrize("overrides,match", [
-    (dict(distance_m=0.2), "--distance-m"), (dict(height_m=float("nan")), "--height-m"),
-    (dict(target="serial:/dev/x"), "--target"), (dict(angle_deg=1000.0), "--angle-deg"),
+    ({"distance_m": 0.2}, "--distance-m"), ({"height_m": float("nan")}, "--height-m"),
+    ({"target": "serial:/dev/x"}, "--target"), ({"angle_deg": 1000.0}, "--angle-deg"),
 ])
 def test_bad_arguments_are_refused_in_one_line(overrides, match):
     with pytest.raises(UserError, match=match):
@@ -77,6 +77,7 @@ class _TargetSender(threading.Thread):
                 self.truth.append((now, snap.position_ned_m.copy(), snap.yaw_rad, w.position_ned_m.copy(), w.heading_rad))
 
 
+@pytest.mark.slow
 def test_follow_flies_the_walk_and_reports_the_px4_figures(tmp_path, capsys):
     from mission.geodesy import LocalFrame
     from sitl import MockAutopilot, SitlConfig

@@ -8,8 +8,21 @@ import math
 import numpy as np
 import pytest
 
-from controllers.evaluation import PX4_FOLLOW_ME_10HZ, follow_metrics, plot_runs, run_closed_loop
-from controllers.follower import APPROACH, FOLLOW, STOP, VIP_LOST, Follower, FollowerConfig, VehicleKinematics
+from controllers.evaluation import (
+    PX4_FOLLOW_ME_10HZ,
+    follow_metrics,
+    plot_runs,
+    run_closed_loop,
+)
+from controllers.follower import (
+    APPROACH,
+    FOLLOW,
+    STOP,
+    VIP_LOST,
+    Follower,
+    FollowerConfig,
+    VehicleKinematics,
+)
 from sitl.walker import Stop, Turn, Walk, px4_followme_walk
 
 FIGURES = ["distance_rms_m", "distance_min_m", "distance_max_m", "height_rms_m", "behind_angle_rms_deg",
@@ -36,7 +49,7 @@ def walk_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("follow")
     plot_runs([mpc, pd], [m_mpc, m_pd], str(out / "closed_loop.png"), "MPC follower vs PD baseline (band target)")
     (out / "closed_loop.json").write_text(json.dumps({"mpc": m_mpc, "pd": m_pd}, indent=2))
-    print("\nclosed loop, band target d=%.2f m h=%.2f m (figures after 10 s):" % (mpc.target_distance_m, mpc.target_height_m))
+    print(f"\nclosed loop, band target d={mpc.target_distance_m:.2f} m h={mpc.target_height_m:.2f} m (figures after 10 s):")
     print(_table({"mpc": m_mpc, "pd (baseline)": m_pd, "px4 10 Hz*": PX4_FOLLOW_ME_10HZ}))
     print("* PX4 Follow-Me on real SITL at 5 m / 5 m (px4-facts.md); PNG and JSON in", out)
     return mpc, pd, m_mpc, m_pd, out
