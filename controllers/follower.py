@@ -79,17 +79,17 @@ class FollowerConfig:
     reanchor_distance_m: float = 3.0
     tracking_offset_time_constant_s: float = 1.5
     max_tracking_offset_m: float = 2.0
-    max_speed_xy_m_s: float = 6.0
-    max_jerk_xy_m_s3: float = 2.5  # below PX4 Follow-Me's measured 2.8 m/s^3 peak
-    # PX4 applies no yaw-acceleration limit in OFFBOARD (MPC_YAWRAUTO_ACC, 20 deg/s^2, is for
-    # its auto modes, Follow-Me included); orbiting the VIP at walking pace needs more. None: PX4's.
-    max_yaw_accel_deg_s2: float | None = 45.0
+    max_speed_xy_m_s: float = 5.0
+    max_jerk_xy_m_s3: float = 2.0  # well below PX4 Follow-Me's measured 2.8 m/s^3 peak
+    # None: PX4's MPC_YAWRAUTO_ACC (20 deg/s^2). PX4 applies no yaw-acceleration limit in
+    # OFFBOARD, so a faster orbit may use more (45 with predict_turns, see docs).
+    max_yaw_accel_deg_s2: float | None = None
     camera: CameraModel = field(default_factory=CameraModel)
     vip: VipModel = field(default_factory=VipModel)
     band: BandConfig = field(default_factory=BandConfig)
     estimator: VipEstimatorConfig = field(default_factory=VipEstimatorConfig)
     horizon_steps: int = 20
-    predict_turns: bool = True  # constant-turn VIP prediction while the VIP turns (see docs)
+    predict_turns: bool = False  # constant-turn VIP prediction while the VIP turns (see docs)
 
     def __post_init__(self) -> None:
         if not (0 < self.mpc_rate_hz <= self.setpoint_rate_hz):

@@ -29,10 +29,10 @@ class VipEstimatorConfig:
     (turns, stops); ``position_noise_m``: default fix std when a fix has none.
     """
 
-    accel_noise_m_s2: float = 1.2
+    accel_noise_m_s2: float = 0.7
     position_noise_m: float = 0.5
     min_walking_speed_m_s: float = 0.35
-    max_heading_rate_rad_s: float = math.radians(90.0)
+    max_heading_rate_rad_s: float = math.radians(35.0)
     gate_sigma: float = 6.0
     turn_rate_time_constant_s: float = 0.4
     max_turn_rate_rad_s: float = math.radians(90.0)
