@@ -209,3 +209,33 @@ async def test_closing_the_vehicle_inside_a_session_leaves_it_holding(sitl, snif
     finally:
         if not closed:
             await vehicle.close()
+
+
+async def test_every_supported_setpoint_kind_reaches_the_wire_as_px4_expects(sitl, sniffer_factory):
+    ap, _, vehicle, sniffer = await _airborne(sitl, sniffer_factory)
+    kinds = [
+        ({"position_ned_m": (1.0, 0.0, -3.3), "yaw_rad": 0.5}, (True, False, False)),
+        ({"velocity_ned_m_s": (0.3, 0.0, 0.0)}, (False, True, False)),
+        ({"acceleration_ned_m_s2": (0.0, 0.2, 0.0)}, (False, False, True)),
+        ({"position_ned_m": (1.0, 1.0, -3.3), "velocity_ned_m_s": (0.0, 0.2, 0.0)}, (True, True, False)),
+        ({"position_ned_m": (1.0, 1.0, -3.3), "velocity_ned_m_s": (0.0, 0.0, 0.0),
+          "acceleration_ned_m_s2": (0.0, 0.0, 0.0)}, (True, True, True)),
+    ]
+    try:
+        async with vehicle.offboard(fence=FENCE) as session:
+            for kwargs, (has_pos, has_vel, has_acc) in kinds:
+                await session.set(**kwargs)
+                t0 = time.monotonic()
+                await asyncio.sleep(0.4)
+                wire = sniffer.setpoints_between(t0 + 0.1, t0 + 0.4)
+                assert len(wire) >= 5, kwargs
+                for sp in wire:
+                    assert (sp.type_mask & 7 == 0) == has_pos and (sp.type_mask & 56 == 0) == has_vel, (kwargs, sp)
+                    assert (sp.type_mask & 448 == 0) == has_acc, (kwargs, sp)
+                    assert sp.type_mask & 512 == 0  # never the FORCE bit PX4 rejects
+                    if has_pos:
+                        assert sp.values[:3] == pytest.approx(kwargs["position_ned_m"], abs=1e-4)
+                assert ap.snapshot().mode == Px4Mode.OFFBOARD
+        assert ap.snapshot().offboard_setpoints_ignored == 0
+    finally:
+        await vehicle.close()

@@ -118,3 +118,8 @@ async def test_a_refused_mode_change_is_caught_although_mavsdk_reports_success(s
         await vehicle.disarm()
     finally:
         await vehicle.close()
+
+
+async def test_a_missing_serial_device_is_a_clear_connection_error():
+    with pytest.raises(ConnectionFailed, match="could not open serial:///dev/buddydrone-no-such-radio:57600"):
+        await Vehicle.connect("serial:///dev/buddydrone-no-such-radio:57600", timeout_s=1.0)
