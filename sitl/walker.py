@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Walk", "Turn", "Stop", "WalkerState", "Walker", "px4_followme_walk", "random_walk"]
+__all__ = ["Stop", "Turn", "Walk", "Walker", "WalkerState", "px4_followme_walk", "random_walk"]
 
 
 @dataclass(frozen=True)
