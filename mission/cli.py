@@ -51,6 +51,7 @@ SUBCOMMANDS: tuple[Subcommand, ...] = (
     Subcommand("simulate", "mission.simulate_cli", "a whole guided walk: OSM route, mock PX4, MAVSDK, MPC follower, camera"),
     Subcommand("sitl", "sitl.cli", "run the PX4-faithful mock autopilot (MAVLink over UDP)"),
     Subcommand("plan", "mission.plan_cli", "plan a walking route on OpenStreetMap and export it"),
+    Subcommand("follow", "controllers.follow_cli", "follow a FOLLOW_TARGET sender (phone/QGC) like PX4 Follow-Me, with the MPC follower"),
     Subcommand("perceive", "perception.perceive_cli", "run the local planner on images, video or a camera"),
     Subcommand("calibrate-depth", "perception.calibrate_cli", "fit relative-depth-to-metres calibration from a CSV"),
 )

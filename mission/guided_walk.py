@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.camera import CameraModel
-from controllers.follower import Follower, FollowerConfig, VehicleKinematics
+from controllers.follower import FOLLOW, Follower, FollowerConfig, VehicleKinematics
 from mission.cues import RouteTracker, turn_by_turn
 from mission.errors import MissionError
 from mission.geodesy import LocalFrame
@@ -57,7 +57,7 @@ class GuidedWalkConfig:
     destination: tuple[float, float] = DEFAULT_DESTINATION
     closures: tuple[tuple[float, float], ...] = ()  # points where the way is shut (lat, lon)
     walking_speed_m_s: float = 1.2
-    speedup: float = 5.0
+    speedup: float = 4.0
     instance: int = 0
     seed: int = 0
     perception_rate_hz: float = 2.0
@@ -189,6 +189,7 @@ class GuidedWalk:
         distances, heights, in_image = [], [], []
         spoken: set[str] = set()
         saved = 0
+        last_saved_s = -math.inf
         try:
             await vehicle.wait_until_healthy(timeout_s=60.0)
             takeoff_alt = follower.target_height_above_head_m + follower.config.vip.height_m
@@ -234,15 +235,21 @@ class GuidedWalk:
                                 refused_logged_s = t
                                 self._event(t, "flight", str(exc))
                     # what the camera sees, and what the drone tells the VIP
-                    if t >= next_perception:
+                    if t >= next_perception and follower.state == FOLLOW:
+                        # Cues only once the drone is in place behind the VIP (not while it approaches).
                         next_perception = t + 1.0 / cfg.perception_rate_hz
                         distances.append(float(np.hypot(*(pos[:2] - vip.position_ned_m[:2]))))
                         heights.append(float(-pos[2]))
                         uv, _z = camera.project(np.array([[vip.position_ned_m[0], vip.position_ned_m[1], -1.7],
                                                           [vip.position_ned_m[0], vip.position_ned_m[1], -0.6]]), pos, state.yaw_rad)
                         in_image.append(bool(camera.in_image(uv).all()))
-                        frame = scene.render(vip.along_m, vip.position_ned_m[:2], pos, float(state.yaw_rad), t)
-                        result = pipeline.process(frame)
+                        # Render and perceive in a worker thread: numpy releases the GIL, and the event
+                        # loop keeps feeding the offboard stream meanwhile (a companion computer's
+                        # perception runs beside its control loop, not inside it).
+                        def perceive(along=vip.along_m, vip_ne=vip.position_ned_m[:2].copy(), drone=pos.copy(), yaw=float(state.yaw_rad), now=t):
+                            return pipeline.process(scene.render(along, vip_ne, drone, yaw, now))
+
+                        result = await asyncio.to_thread(perceive)
                         decision = result.decision
                         report.decisions += 1
                         name = decision.heading.name if decision.heading is not None else "none"
@@ -256,7 +263,10 @@ class GuidedWalk:
                         for ob in decision.obstacles:
                             if str(getattr(ob.level, "value", ob.level)) == "danger":
                                 self._event(t, "warning", f"{ob.detection.kind} {ob.distance_m:.1f} m ahead")
-                        if frames_dir is not None and saved < cfg.save_frames and (decision.reroute or decision.obstacles):
+                        notable = decision.reroute or (decision.heading is not None and decision.heading.name != "straight") or any(
+                            str(getattr(o.level, "value", o.level)) == "danger" for o in decision.obstacles)
+                        if frames_dir is not None and saved < cfg.save_frames and notable and decision.vip_visible and t - last_saved_s > 5.0:
+                            last_saved_s = t
                             import cv2
 
                             cv2.imwrite(str(frames_dir / f"frame_{report.decisions:04d}.png"), annotate(result.observation, decision))

@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="destination (default: ~420 m away on the embedded map)")
     parser.add_argument("--block", type=_lat_lon, action="append", default=[], metavar="LAT,LON",
                         help="a closure on the way (barriers the camera sees; the drone re-plans); repeatable")
-    parser.add_argument("--speedup", type=float, default=5.0, help="simulated time runs K times faster (default 5)")
+    parser.add_argument("--speedup", type=float, default=4.0, help="simulated time runs K times faster (default 4)")
     parser.add_argument("--walking-speed", type=float, default=1.2, help="VIP walking speed, m/s (default 1.2)")
     parser.add_argument("--seed", type=int, default=0, help="seed for obstacles, noise and wind")
     parser.add_argument("--instance", type=int, default=0, help="mock autopilot instance (ports 14540+N)")
