@@ -45,6 +45,10 @@ DEFAULT_START = (57.147814, -2.102293)
 DEFAULT_DESTINATION = (57.14916, -2.09757)
 
 
+def _length(path_ne_m: np.ndarray) -> float:
+    return float(np.sum(np.hypot(*np.diff(np.asarray(path_ne_m), axis=0).T))) if len(path_ne_m) > 1 else 0.0
+
+
 class GuidedWalkError(MissionError):
     """The walk could not start or had to stop (the message says why)."""
 
@@ -57,7 +61,7 @@ class GuidedWalkConfig:
     destination: tuple[float, float] = DEFAULT_DESTINATION
     closures: tuple[tuple[float, float], ...] = ()  # points where the way is shut (lat, lon)
     walking_speed_m_s: float = 1.2
-    speedup: float = 4.0
+    speedup: float = 2.0
     instance: int = 0
     seed: int = 0
     perception_rate_hz: float = 2.0
@@ -145,7 +149,7 @@ class GuidedWalk:
 
     # --- the walk ----------------------------------------------------------------------------
     async def run(self, progress: Callable[[float], None] | None = None) -> WalkReport:
-        from flightstack import Geofence, SetpointRejected, Vehicle
+        from flightstack import Geofence, OffboardSessionEnded, SetpointRejected, Vehicle
         from perception.annotate import annotate
         from perception.pipeline import PerceptionPipeline, PipelineConfig
         from sitl import MockAutopilot, SitlConfig
@@ -190,6 +194,7 @@ class GuidedWalk:
         spoken: set[str] = set()
         saved = 0
         last_saved_s = -math.inf
+        last_reroute_s = -math.inf
         try:
             await vehicle.wait_until_healthy(timeout_s=60.0)
             takeoff_alt = follower.target_height_above_head_m + follower.config.vip.height_m
@@ -202,7 +207,8 @@ class GuidedWalk:
             radius = float(np.max(np.hypot(*(path - centre).T))) + 30.0
             fence = Geofence(max_horizontal_distance_m=radius, center_ne_m=(float(centre[0]), float(centre[1])))
             refused_logged_s = -math.inf
-            async with vehicle.offboard(fence=fence) as session:
+            # Stream at 50 Hz of *simulated* time, as a companion computer would at real speed.
+            async with vehicle.offboard(fence=fence, rate_hz=min(200.0, 50.0 * cfg.speedup)) as session:
                 t = sim_time()
                 walker.time_s = t
                 next_fix = next_perception = t
@@ -234,6 +240,10 @@ class GuidedWalk:
                             if t - refused_logged_s > 5.0:
                                 refused_logged_s = t
                                 self._event(t, "flight", str(exc))
+                        except OffboardSessionEnded as exc:
+                            # A failsafe, a pilot or a GCS took the vehicle: stop commanding at once.
+                            self._event(t, "flight", f"walk stopped: {exc}")
+                            break
                     # what the camera sees, and what the drone tells the VIP
                     if t >= next_perception and follower.state == FOLLOW:
                         # Cues only once the drone is in place behind the VIP (not while it approaches).
@@ -260,9 +270,13 @@ class GuidedWalk:
                             walker.side_step(walker._offset_target_m + 0.4)
                         else:
                             walker.side_step(0.0)
+                        log.debug("decision at %.1f s: %s", t, "; ".join(decision.reasons))
                         for ob in decision.obstacles:
                             if str(getattr(ob.level, "value", ob.level)) == "danger":
                                 self._event(t, "warning", f"{ob.detection.kind} {ob.distance_m:.1f} m ahead")
+                                if ob.ahead_m > 0.0:
+                                    # "Stop": the VIP waits while the drone decides where to go.
+                                    walker.stop_for(2.0)
                         notable = decision.reroute or (decision.heading is not None and decision.heading.name != "straight") or any(
                             str(getattr(o.level, "value", o.level)) == "danger" for o in decision.obstacles)
                         if frames_dir is not None and saved < cfg.save_frames and notable and decision.vip_visible and t - last_saved_s > 5.0:
@@ -272,7 +286,13 @@ class GuidedWalk:
                             cv2.imwrite(str(frames_dir / f"frame_{report.decisions:04d}.png"), annotate(result.observation, decision))
                             saved += 1
                         if decision.reroute:
-                            new_path = self._replan(t, vip, tracker)
+                            log.info("perception asks for a re-route at %.1f s: %s", t, "; ".join(decision.reasons[-2:]))
+                        if decision.reroute and t - last_reroute_s > 15.0:
+                            # (after a re-route the VIP turns back and the camera still sees the
+                            # closure for a while: one re-plan per closure)
+                            last_reroute_s = t
+                            self._current_path = path
+                            new_path = self._replan(t, vip)
                             if new_path is not None:
                                 walked_offset += vip.along_m
                                 report.reroutes += 1
@@ -312,8 +332,8 @@ class GuidedWalk:
                 report.offboard_interval_p99_ms = float(getattr(stats, "interval_p99_ms", math.nan))
                 wall = time.monotonic() - start_wall
                 log.info("walk took %.1f s of wall time", wall)
-            self._event(sim_time(), "flight", "offboard ended: hold; landing")
-            await vehicle.land(wait=True, timeout_s=120.0)
+            self._event(sim_time(), "flight", "offboard ended; landing")
+            await vehicle.land(wait=True, timeout_s=180.0)
             self._event(sim_time(), "flight", "landed and disarmed")
         finally:
             await vehicle.close()
@@ -334,21 +354,62 @@ class GuidedWalk:
             self.write_outputs(report, Path(cfg.out_dir))
         return report
 
-    def _replan(self, t: float, vip, tracker: RouteTracker) -> np.ndarray | None:
-        """Close the way just ahead of the VIP and plan again from where they stand."""
+    def _replan(self, t: float, vip) -> np.ndarray | None:
+        """Close the way ahead, walk back to the last intersection, and plan on from there.
+
+        The map closes whole edges, the VIP's own included, so a plan "from where the
+        VIP stands" would snap them onto some other street; instead the new path
+        leads back along the way they came to the edge's tail node and continues on
+        the new route from that intersection.
+        """
         heading = vip.heading_rad
-        ahead = vip.position_ned_m[:2] + 3.0 * np.array([math.cos(heading), math.sin(heading)])
+        ahead = vip.position_ned_m[:2] + 4.0 * np.array([math.cos(heading), math.sin(heading)])
         lat, lon = self._to_latlon(*ahead)
-        blocked = self.planner.block_near(lat, lon, 6.0)
-        here = self._to_latlon(*vip.position_ned_m[:2])
+        blocked = self.planner.block_near(lat, lon, 4.0)
+        leg = self._leg_at(vip.along_m)
+        net = self.planner.network
+        node = net.node_index.get(leg.from_node) if leg is not None else None
+        if node is None:
+            back_lat, back_lon = self._to_latlon(*vip.position_ned_m[:2])
+        else:
+            back_lat, back_lon = float(net.node_lat[node]), float(net.node_lon[node])
+        destination = (self.route.end.latitude_deg, self.route.end.longitude_deg)
         try:
-            new_route = self.planner.replan(here, self.route)
-        except MissionError as exc:
-            self._event(t, "reroute", f"way blocked and no other route: {exc}")
-            return None
-        self._event(t, "reroute", f"way blocked ({len(blocked)} edges closed): new route {new_route.length_m:.0f} m")
+            new_route = self.planner.route((back_lat, back_lon), destination)
+            back_ne = self.frame.to_ned(back_lat, back_lon)[:2]
+            walked_back = self._walked_path_back_to(vip, back_ne)
+        except MissionError:
+            # The intersection behind is cut off too: plan from where the VIP stands (the
+            # planner snaps them onto the nearest open way) and lead them straight there.
+            here = self._to_latlon(*vip.position_ned_m[:2])
+            try:
+                new_route = self.planner.route(here, destination)
+            except MissionError as exc:
+                self._event(t, "reroute", f"way blocked and no other route: {exc}")
+                return None
+            walked_back = np.array([vip.position_ned_m[:2]])
+        self._event(t, "reroute", f"way blocked ({len(blocked)} edges closed): back {_length(walked_back):.0f} m, "
+                                  f"then a new route of {new_route.length_m:.0f} m")
         self.route = new_route
-        return self._path_ne(new_route)
+        return np.vstack([walked_back, self._path_ne(new_route)])
+
+    def _leg_at(self, along_m: float):
+        done = 0.0
+        for leg in self.route.legs:
+            if along_m <= done + leg.length_m:
+                return leg
+            done += leg.length_m
+        return self.route.legs[-1] if self.route.legs else None
+
+    def _walked_path_back_to(self, vip, back_ne: np.ndarray) -> np.ndarray:
+        """From the VIP back along the current path to the point nearest ``back_ne``."""
+        path = self._current_path
+        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+        behind = path[cum < vip.along_m]
+        if len(behind) == 0:
+            return np.array([vip.position_ned_m[:2], back_ne])
+        k = int(np.argmin(np.hypot(*(behind - back_ne).T)))
+        return np.vstack([vip.position_ned_m[:2], behind[k:][::-1], back_ne])
 
     def write_outputs(self, report: WalkReport, out_dir: Path) -> None:
         """walk.json and walk.png (map of routes, closures, VIP and drone tracks)."""

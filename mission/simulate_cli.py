@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="destination (default: ~420 m away on the embedded map)")
     parser.add_argument("--block", type=_lat_lon, action="append", default=[], metavar="LAT,LON",
                         help="a closure on the way (barriers the camera sees; the drone re-plans); repeatable")
-    parser.add_argument("--speedup", type=float, default=4.0, help="simulated time runs K times faster (default 4)")
+    parser.add_argument("--speedup", type=float, default=2.0, help="simulated time runs K times faster (default 2; above ~4 the 2-core CPU starts to lag the control loop)")
     parser.add_argument("--walking-speed", type=float, default=1.2, help="VIP walking speed, m/s (default 1.2)")
     parser.add_argument("--seed", type=int, default=0, help="seed for obstacles, noise and wind")
     parser.add_argument("--instance", type=int, default=0, help="mock autopilot instance (ports 14540+N)")
@@ -81,11 +81,12 @@ def run(args: argparse.Namespace) -> int:
     if args.verbose == 0:
         logging.getLogger("sitl").setLevel(logging.WARNING)
         logging.getLogger("mission.guided_walk").setLevel(logging.WARNING)
-    bar = tqdm(total=100, unit="%", desc="walking", bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f}% [{elapsed}]")
+    bar = tqdm(total=100, unit="%", desc="walking", bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f}% [{elapsed}]", mininterval=0.5)
 
     def progress(fraction: float) -> None:
-        bar.n = round(100 * fraction, 1)
-        bar.refresh()
+        percent = int(100 * fraction)
+        if percent != bar.n:
+            bar.update(percent - bar.n)
 
     try:
         report = asyncio.run(walk.run(progress))

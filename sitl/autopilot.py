@@ -62,6 +62,9 @@ log = logging.getLogger("sitl.autopilot")
 
 PX4_DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 
+# How far simulated time may fall behind its wall-clock target before the mock lets it slip.
+MAX_SIM_LAG_S = 0.1
+
 # SET_POSITION_TARGET type_mask bits (POSITION_TARGET_TYPEMASK).
 _IGNORE_X, _IGNORE_Y, _IGNORE_Z = 1, 2, 4
 _IGNORE_VX, _IGNORE_VY, _IGNORE_VZ = 8, 16, 32
@@ -295,8 +298,10 @@ class MockAutopilot:
                 if steps % 5 == 0:
                     self._receive_all()
             lag = target_sim - self.status.time_s
-            if lag > 0.25 * cfg.speedup:
-                # The CPU cannot keep up: let simulated time slow down instead of bursting.
+            if lag > MAX_SIM_LAG_S:
+                # The CPU cannot keep up (or the process was starved): let simulated time slow
+                # down instead of bursting ahead, as PX4's lockstep waits for its simulator.
+                # A burst would age every client's last setpoint by the whole stall at once.
                 self.sim_lag_s += lag
                 sim_base_s = self.status.time_s
                 wall_base_s = time.monotonic()

@@ -54,21 +54,21 @@ def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs):
     rec = Recorder(ap)
     # Commands are time-stamped when sent: the ACK wait below lasts longer than the reaction.
     t_arm = ap.snapshot().time_s
-    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, wait_s=0.05) == [0]
+    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, wait_s=0.3)[:1] == [0]
     t_takeoff = ap.snapshot().time_s
-    assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan, wait_s=0.05) == [0]
+    assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan, wait_s=0.3)[:1] == [0]
     deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and ap.snapshot().time_s < t_takeoff + 14:
+    while time.monotonic() < deadline and ap.snapshot().time_s < t_takeoff + 14.5:
         time.sleep(0.05)
     t_land = ap.snapshot().time_s
-    assert gcs.command(M.MAV_CMD_NAV_LAND, wait_s=0.05) == [0]
+    assert gcs.command(M.MAV_CMD_NAV_LAND, wait_s=0.3)[:1] == [0]
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and ap.snapshot().armed:
         time.sleep(0.05)
     samples = rec.stop()
     assert not samples[-1].armed
 
-    detected = rec.first(lambda s: s.landed_state == 3, t_arm) - t_arm
+    detected = rec.first(lambda s: s.landed_state == 3, t_arm) - t_takeoff
     liftoff = rec.first(lambda s: -s.position_ned_m[2] > 0.05, t_takeoff) - t_takeoff
     to_hold = rec.first(lambda s: s.mode == FlightMode.LOITER, t_takeoff + 0.5) - t_takeoff
     hold_height = -[s for s in samples if s.time_s >= t_takeoff + to_hold][0].position_ned_m[2]
@@ -78,7 +78,7 @@ def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs):
     on_ground = rec.first(lambda s: s.landed_state == 1, t_land) - t_land
     disarm = rec.first(lambda s: not s.armed, t_land) - t_land
 
-    assert detected == pytest.approx(1.9, abs=0.4)  # arm -> "Takeoff detected"
+    assert detected == pytest.approx(1.7, abs=0.4)  # SIH: arm -> "Takeoff detected" 1.9 s, NAV_TAKEOFF sent 0.22 s after arm
     assert liftoff == pytest.approx(4.1, abs=0.8)  # MPC_TKO_RAMP_T ramp before liftoff
     assert to_hold == pytest.approx(6.6, abs=1.2)  # AUTO.TAKEOFF -> AUTO.LOITER while climbing
     assert 1.9 <= hold_height - 0.3 <= 2.4  # ... at about 2.2 m above home

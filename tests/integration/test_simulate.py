@@ -1,0 +1,40 @@
+"""``buddydrone simulate``: a short guided walk end to end (OSM route, mock PX4 over UDP, MAVSDK
+offboard, MPC follower, synthetic camera and local planner)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+START = (57.147814, -2.102293)
+END = (57.14786, -2.10072)  # ~95 m east along Schoolhill
+
+
+@pytest.mark.timeout(300)
+def test_simulate_walks_to_the_destination_with_the_vip_in_view(tmp_path):
+    out = tmp_path / "walk"
+    proc = subprocess.run(
+        [sys.executable, "-m", "mission.cli", "simulate", "--from", f"{START[0]},{START[1]}", "--to", f"{END[0]},{END[1]}",
+         "--instance", "9", "--out", str(out)],
+        capture_output=True, text=True, timeout=280, check=False,
+    )
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    report = json.loads((out / "walk.json").read_text())
+    assert report["arrived"]
+    assert report["walked_m"] > 80.0
+    assert report["drone"]["vip_in_image_share"] > 0.8
+    assert 3.0 < report["drone"]["distance_to_vip_mean_m"] < 12.0
+    assert report["perception"]["decisions"] > 20
+    kinds = {e["kind"] for e in report["events"]}
+    assert "cue" in kinds and "flight" in kinds
+    assert (out / "walk.png").stat().st_size > 10_000
+    assert "You have arrived" in proc.stdout
+
+
+def test_simulate_refuses_a_start_off_the_map():
+    proc = subprocess.run([sys.executable, "-m", "mission.cli", "simulate", "--from", "0,0"], capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert "off" in proc.stderr.lower() or "from every" in proc.stderr.lower() or "map" in proc.stderr.lower()
