@@ -45,6 +45,11 @@ DEFAULT_START = (57.147814, -2.102293)
 DEFAULT_DESTINATION = (57.14916, -2.09757)
 
 
+def _perceive(pipeline, scene, along_m: float, vip_ne_m: np.ndarray, drone_ned_m: np.ndarray, yaw_rad: float, time_s: float):
+    """Render the camera frame and run the perception pipeline on it (in a worker thread)."""
+    return pipeline.process(scene.render(along_m, vip_ne_m, drone_ned_m, yaw_rad, time_s))
+
+
 def _length(path_ne_m: np.ndarray) -> float:
     return float(np.sum(np.hypot(*np.diff(np.asarray(path_ne_m), axis=0).T))) if len(path_ne_m) > 1 else 0.0
 
@@ -133,6 +138,7 @@ class GuidedWalk:
         self.planner = RoutePlanner(load_walk_graph())
         self.route: Route = self.planner.route(config.start, config.destination)
         self.events: list[WalkEvent] = []
+        self._current_path = np.zeros((0, 2))  # the path the VIP walks now (local NE), for re-plans
 
     # --- geometry helpers ------------------------------------------------------------------
     def _path_ne(self, route: Route) -> np.ndarray:
@@ -256,18 +262,16 @@ class GuidedWalk:
                         # Render and perceive in a worker thread: numpy releases the GIL, and the event
                         # loop keeps feeding the offboard stream meanwhile (a companion computer's
                         # perception runs beside its control loop, not inside it).
-                        def perceive(along=vip.along_m, vip_ne=vip.position_ned_m[:2].copy(), drone=pos.copy(), yaw=float(state.yaw_rad), now=t):
-                            return pipeline.process(scene.render(along, vip_ne, drone, yaw, now))
-
-                        result = await asyncio.to_thread(perceive)
+                        result = await asyncio.to_thread(_perceive, pipeline, scene, vip.along_m, vip.position_ned_m[:2].copy(),
+                                                         pos.copy(), float(state.yaw_rad), t)
                         decision = result.decision
                         report.decisions += 1
                         name = decision.heading.name if decision.heading is not None else "none"
                         report.heading_counts[name] = report.heading_counts.get(name, 0) + 1
                         if decision.heading is not None and decision.heading.name in ("left", "far left"):
-                            walker.side_step(walker._offset_target_m - 0.4)
+                            walker.side_step(walker.side_step_target_m - 0.4)
                         elif decision.heading is not None and decision.heading.name in ("right", "far right"):
-                            walker.side_step(walker._offset_target_m + 0.4)
+                            walker.side_step(walker.side_step_target_m + 0.4)
                         else:
                             walker.side_step(0.0)
                         log.debug("decision at %.1f s: %s", t, "; ".join(decision.reasons))

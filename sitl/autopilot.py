@@ -173,7 +173,6 @@ class MockAutopilot:
         self.vehicle.armed = False
         self.estimator = PositionEstimator(cfg.estimator_noise_m, seed=cfg.seed + 1)
         self.commander = Commander(self.params, self.status)
-        self.commander.mission_valid = False
         self.navigator = Navigator(self.params, self.frame, self.dt_s)
         self._geofence: list = []
         self._rally: list = []

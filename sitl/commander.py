@@ -89,6 +89,7 @@ class Commander:
         self._battery_warned = 0
         self.pending_activation: FlightMode | None = None
         self.flight_terminated = False
+        self.mission_valid = False  # a feasible mission is stored (AUTO.MISSION needs one)
 
     # --- helpers ---------------------------------------------------------------------------
     def offboard_signal_present(self) -> bool:
@@ -172,13 +173,11 @@ class Commander:
         if mode != FlightMode.LOITER and mode != FlightMode.OFFBOARD and (not s.gps_ok or s.home is None):
             s.announce(SEVERITY_CRITICAL, f"Switching to {word} is currently not available")
             return TEMPORARILY_REJECTED
-        if mode == FlightMode.MISSION and not getattr(self, "mission_valid", False):
+        if mode == FlightMode.MISSION and not self.mission_valid:
             s.announce(SEVERITY_CRITICAL, f"Switching to {word} is currently not available")
             return TEMPORARILY_REJECTED
-        if mode in (FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.RTL) and not s.armed:
-            # PX4 accepts these as intended modes only when it can fly them; on the ground it would
-            # do nothing, so we accept but nothing moves (as PX4: the mode shows, vehicle stays).
-            pass
+        # TAKEOFF/LAND/RTL while disarmed are accepted, as PX4 does: the mode shows and nothing
+        # moves until the vehicle is armed (arming in AUTO.TAKEOFF then takes off).
         s.failsafe = False
         self._failsafe_pending_s = math.nan
         if intended:

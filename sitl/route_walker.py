@@ -64,6 +64,11 @@ class RouteWalker:
         if math.isfinite(offset_m):
             self._offset_target_m = max(-self.max_side_step_m, min(self.max_side_step_m, offset_m))
 
+    @property
+    def side_step_target_m(self) -> float:
+        """Where the VIP is heading sideways (right of the path), metres."""
+        return self._offset_target_m
+
     def stop_for(self, seconds: float) -> None:
         if math.isfinite(seconds) and seconds > 0:
             self._stopped_until_s = max(self._stopped_until_s, self.time_s + seconds)
