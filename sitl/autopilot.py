@@ -418,7 +418,10 @@ class MockAutopilot:
             return sp
         if st.nav_mode.is_auto:
             if st.landed_state == LANDED_ON_GROUND and self.navigator.phase not in (Phase.SPOOLUP,):
-                if st.nav_mode in (FlightMode.TAKEOFF, FlightMode.MISSION) and self.navigator.phase == Phase.IDLE:
+                # Armed on the ground in TAKEOFF or MISSION (mode chosen before arming): start flying it,
+                # but never restart a mission that has finished (it ends landed, then disarms).
+                restart_ok = st.nav_mode == FlightMode.TAKEOFF or not self.navigator.progress.finished
+                if st.nav_mode in (FlightMode.TAKEOFF, FlightMode.MISSION) and self.navigator.phase == Phase.IDLE and restart_ok:
                     self.navigator.activate(st.nav_mode, st, pos, vel, yaw)
                 if self.navigator.phase not in (Phase.SPOOLUP, Phase.CLIMB):
                     # On the ground, idle: push down gently so the vehicle stays put.

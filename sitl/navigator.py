@@ -466,7 +466,15 @@ class Navigator:
         return self.phase == Phase.DESCEND
 
     def on_landed(self) -> None:
+        """Touchdown confirmed by the land detector; a mission's LAND item counts as reached then."""
         self.phase = Phase.IDLE
+        if self._mode == FlightMode.MISSION and self.mission and not self.progress.finished:
+            seq = self.progress.current_seq
+            if 0 <= seq < len(self.mission) and self.mission[seq].command == MAV_CMD_NAV_LAND:
+                self.progress.last_reached_seq = seq
+                self.progress.finished = True
+                self.events.append(f"reached:{seq}")
+                self.events.append("mission_finished")
 
 
 def mission_item_supported(item: MissionItem) -> bool:

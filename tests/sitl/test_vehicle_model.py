@@ -97,3 +97,25 @@ def test_mission_square_timeline_is_close_to_px4_sih():
     assert modes[:2] == [FlightMode.MISSION, FlightMode.RTL]
     assert ap.status.nav_mode == FlightMode.LOITER  # after the mission RTL and disarm: Hold
     assert math.hypot(*ap.vehicle.state.position_ned_m[:2]) < 1.0
+
+
+def test_mission_ending_with_land_lands_there_once_and_disarms():
+    ap = MockAutopilot(SitlConfig(estimator_noise_m=0.0))
+    for _ in range(int(4.5 / ap.dt_s)):
+        ap._step()
+    home = ap.status.home
+    d_lat = 15 / 111_111
+    ap._store_mission(0, [MissionItem.takeoff(0, home.latitude_deg, home.longitude_deg, 5.0),
+                          MissionItem.waypoint(1, home.latitude_deg + d_lat, home.longitude_deg, 5.0),
+                          MissionItem.land(2, home.latitude_deg + d_lat, home.longitude_deg)])
+    texts: list[str] = []
+    announce = ap.status.announce
+    ap.status.announce = lambda severity, text, tab=True: (texts.append(text), announce(severity, text, tab))
+    assert ap.commander.arm(False) == 0 and ap.commander.set_mode(FlightMode.MISSION) == 0
+    t0 = ap.status.time_s
+    while ap.status.armed and ap.status.time_s - t0 < 120:
+        ap._step()
+    assert not ap.status.armed
+    assert ap.navigator.progress.finished and ap.navigator.progress.last_reached_seq == 2
+    assert texts.count("Executing Mission") == 1  # the landed vehicle does not restart the mission
+    assert ap.vehicle.state.position_ned_m[0] == pytest.approx(15.0, abs=1.0)
