@@ -436,6 +436,13 @@ class GuidedWalk:
         for c in report.closures_ne_m:
             ax.plot(c[1], c[0], "rx", ms=12, mew=3)
         ax.set_aspect("equal")
+        # At least 40 m on each axis, so a straight walk does not become a sliver.
+        x0, x1 = ax.get_xlim()
+        y0, y1 = ax.get_ylim()
+        half = max(20.0, (x1 - x0) / 2, (y1 - y0) / 2)
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        ax.set_xlim(cx - half, cx + half)
+        ax.set_ylim(cy - half, cy + half)
         ax.set_xlabel("east (m)")
         ax.set_ylabel("north (m)")
         ax.set_title(f"guided walk: {report.walked_m:.0f} m, {report.reroutes} re-route(s), arrived={report.arrived}")
