@@ -193,7 +193,7 @@ class GuidedWalk:
             raise GuidedWalkError(f"cannot connect to the mock autopilot: {exc}") from None
 
         def sim_time() -> float:
-            return ap.snapshot().time_s
+            return ap.status.time_s  # a float read: no need for snapshot()'s locked copy on this hot path
 
         walked_offset = 0.0  # along-track of earlier routes (after re-plans)
         distances, heights, in_image = [], [], []

@@ -17,21 +17,9 @@ from pathlib import Path
 from mission.cli import UserError
 
 
-def _lat_lon(text: str) -> tuple[float, float]:
-    parts = text.split(",")
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"expected LAT,LON in degrees, got {text!r}")
-    try:
-        lat, lon = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"LAT,LON must be numbers, got {text!r}") from None
-    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-        raise argparse.ArgumentTypeError(f"latitude/longitude out of range: {text!r}")
-    return lat, lon
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from mission.guided_walk import DEFAULT_DESTINATION, DEFAULT_START
+    from mission.plan_cli import parse_lat_lon as _lat_lon
 
     parser.add_argument("--from", dest="start", type=_lat_lon, default=DEFAULT_START, metavar="LAT,LON",
                         help=f"where the VIP starts (default {DEFAULT_START[0]},{DEFAULT_START[1]}, Aberdeen)")

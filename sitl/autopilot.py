@@ -747,7 +747,7 @@ class MockAutopilot:
                 ep.link.send(reply)
         elif cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
             if math.isfinite(p[1]) and p[1] > 0:
-                self.navigator._mission_cruise_m_s = float(p[1])
+                self.navigator.cruise_override_m_s = float(p[1])
                 self._ack(ep, msg, ACCEPTED)
             else:
                 self._ack(ep, msg, DENIED)
@@ -790,9 +790,9 @@ class MockAutopilot:
             if not 0.5 <= altitude <= 500.0:
                 st.announce(SEVERITY_CRITICAL, f"Takeoff denied: altitude {altitude:.1f} m above home out of range")
                 return DENIED
-            self.navigator._requested_takeoff_alt_m = altitude
+            self.navigator.requested_takeoff_alt_m = altitude
         else:
-            self.navigator._requested_takeoff_alt_m = math.nan
+            self.navigator.requested_takeoff_alt_m = math.nan
             st.announce(SEVERITY_INFO, f"Using default takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.1f} m")
         return self.commander.set_mode(FlightMode.TAKEOFF, intended=False)
 
@@ -851,6 +851,10 @@ class MockAutopilot:
             return  # yaw-only is not a sign of life (mavlink_receiver.cpp)
         self._offboard_sp = sp
         self._offboard_attitude = None
+        self._mark_offboard_signal()
+
+    def _mark_offboard_signal(self) -> None:
+        """A setpoint that counts as a sign of life arrived now (resets the offboard-loss timer)."""
         self.commander.last_offboard_setpoint_s = self.status.time_s
         self.status.offboard_signal = True
 
@@ -864,13 +868,8 @@ class MockAutopilot:
             self._reject_setpoint(f"unsupported frame {frame}")
             return
         pos = np.array([msg.x, msg.y, msg.z], dtype=float)
-        vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-        acc = np.array([msg.afx, msg.afy, msg.afz], dtype=float)
         pos[[bool(mask & b) for b in (_IGNORE_X, _IGNORE_Y, _IGNORE_Z)]] = np.nan
-        vel[[bool(mask & b) for b in (_IGNORE_VX, _IGNORE_VY, _IGNORE_VZ)]] = np.nan
-        acc[[bool(mask & b) for b in (_IGNORE_AX, _IGNORE_AY, _IGNORE_AZ)]] = np.nan
-        yaw = float(msg.yaw) if not mask & _IGNORE_YAW else math.nan
-        yaw_rate = float(msg.yaw_rate) if not mask & _IGNORE_YAW_RATE else math.nan
+        vel, acc, yaw, yaw_rate = _masked_motion(msg, mask)
         if not self._finite_or_nan(pos, vel, acc, yaw, yaw_rate):
             return
         if frame == mavlink.MAV_FRAME_BODY_NED:
@@ -898,8 +897,7 @@ class MockAutopilot:
         roll, pitch, yaw = messages.quaternion_to_euler([v / norm for v in q])
         self._offboard_attitude = (roll, pitch, yaw, thrust)
         self._offboard_sp = None
-        self.commander.last_offboard_setpoint_s = self.status.time_s
-        self.status.offboard_signal = True
+        self._mark_offboard_signal()
 
     def _handle_setpoint_global(self, msg: mavlink.MAVLink_message) -> None:
         mask = int(msg.type_mask)
@@ -910,12 +908,7 @@ class MockAutopilot:
         if frame not in (mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
             self._reject_setpoint(f"unsupported frame {frame}")
             return
-        vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-        acc = np.array([msg.afx, msg.afy, msg.afz], dtype=float)
-        vel[[bool(mask & b) for b in (_IGNORE_VX, _IGNORE_VY, _IGNORE_VZ)]] = np.nan
-        acc[[bool(mask & b) for b in (_IGNORE_AX, _IGNORE_AY, _IGNORE_AZ)]] = np.nan
-        yaw = float(msg.yaw) if not mask & _IGNORE_YAW else math.nan
-        yaw_rate = float(msg.yaw_rate) if not mask & _IGNORE_YAW_RATE else math.nan
+        vel, acc, yaw, yaw_rate = _masked_motion(msg, mask)
         pos = np.full(3, np.nan)
         if not (mask & (_IGNORE_X | _IGNORE_Y)):
             lat, lon = msg.lat_int / 1e7, msg.lon_int / 1e7
@@ -988,6 +981,20 @@ class MockAutopilot:
         # PX4 answers a PARAM_SET twice.
         for _ in range(2):
             ep.link.send(self._param_msg(mav, p.name, p.value, p.param_type, p.index))
+
+
+def _masked_motion(msg: mavlink.MAVLink_message, mask: int) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Velocity, acceleration, yaw and yaw rate of a SET_POSITION_TARGET_*, NaN where the mask ignores them.
+
+    Both SET_POSITION_TARGET_LOCAL_NED and _GLOBAL_INT carry these fields with the same names and bits.
+    """
+    vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+    acc = np.array([msg.afx, msg.afy, msg.afz], dtype=float)
+    vel[[bool(mask & b) for b in (_IGNORE_VX, _IGNORE_VY, _IGNORE_VZ)]] = np.nan
+    acc[[bool(mask & b) for b in (_IGNORE_AX, _IGNORE_AY, _IGNORE_AZ)]] = np.nan
+    yaw = float(msg.yaw) if not mask & _IGNORE_YAW else math.nan
+    yaw_rate = float(msg.yaw_rate) if not mask & _IGNORE_YAW_RATE else math.nan
+    return vel, acc, yaw, yaw_rate
 
 
 def _param_name(raw: object) -> str:

@@ -90,6 +90,7 @@ class Commander:
         self.pending_activation: FlightMode | None = None
         self.flight_terminated = False
         self.mission_valid = False  # a feasible mission is stored (AUTO.MISSION needs one)
+        self._landed_after_flight = False  # airborne since arming: the next landing auto-disarms
 
     # --- helpers ---------------------------------------------------------------------------
     def offboard_signal_present(self) -> bool:
@@ -286,8 +287,6 @@ class Commander:
         else:
             self._landed_since_s = math.nan
             self._landed_after_flight = True
-
-    _landed_after_flight = False
 
     def _update_battery(self, fraction: float) -> None:
         s = self.status

@@ -101,7 +101,10 @@ class Navigator:
         self._yaw_sp = math.nan
         self._phase_started_s = 0.0
         self._hold_until_s = math.nan
-        self._mission_cruise_m_s: float | None = None
+        self.cruise_override_m_s: float | None = None  # DO_CHANGE_SPEED (command or mission item)
+        self.requested_takeoff_alt_m = math.nan  # NAV_TAKEOFF's param7 as height above home; NaN = MIS_TAKEOFF_ALT
+        self._mission_takeoff = False  # the climb belongs to a NAV_TAKEOFF item (else to a first waypoint)
+        self._rtl_alt_z = 0.0
         self._mode: FlightMode | None = None
         self._descend_xy: np.ndarray | None = None
         self.events: list[str] = []  # "mission_finished", "rtl_requested", "landed_request"
@@ -110,7 +113,7 @@ class Navigator:
     def _limits(self, cruise_m_s: float | None = None) -> MotionLimits:
         p = self.params
         return MotionLimits(
-            horizontal_speed_m_s=cruise_m_s or self._mission_cruise_m_s or p["MPC_XY_CRUISE"],
+            horizontal_speed_m_s=cruise_m_s or self.cruise_override_m_s or p["MPC_XY_CRUISE"],
             up_speed_m_s=p["MPC_Z_V_AUTO_UP"],
             down_speed_m_s=p["MPC_Z_V_AUTO_DN"],
             horizontal_accel_m_s2=p["MPC_ACC_HOR"],
@@ -132,7 +135,7 @@ class Navigator:
         self._phase_started_s = status.time_s
         self.trajectory.reset(position, velocity)
         if mode == FlightMode.TAKEOFF:
-            self._start_takeoff(status, position, self._takeoff_altitude_m(self._requested_takeoff_alt_m))
+            self._start_takeoff(status, position, self._takeoff_altitude_m(self.requested_takeoff_alt_m))
         elif mode == FlightMode.LOITER:
             if status.in_air:
                 self.trajectory.brake(self._limits())
@@ -151,7 +154,6 @@ class Navigator:
     def _takeoff_altitude_m(self, requested_m: float = math.nan) -> float:
         return requested_m if math.isfinite(requested_m) and requested_m > 0 else self.params["MIS_TAKEOFF_ALT"]
 
-    _requested_takeoff_alt_m: float = math.nan  # NAV_TAKEOFF's param7 as height above home; NaN = MIS_TAKEOFF_ALT
 
     def _start_takeoff(self, status: VehicleStatus, position: np.ndarray, altitude_above_home_m: float) -> None:
         home_z = status.home.local_ned_m[2] if status.home else 0.0
@@ -206,7 +208,7 @@ class Navigator:
     def set_mission(self, items: list[MissionItem]) -> None:
         self.mission = list(items)
         self.progress = MissionProgress(current_seq=next((i.seq for i in items if i.current), 0) if items else 0)
-        self._mission_cruise_m_s = None
+        self.cruise_override_m_s = None
 
     def set_current(self, seq: int) -> bool:
         if 0 <= seq < len(self.mission):
@@ -239,7 +241,7 @@ class Navigator:
         self._hold_until_s = math.nan
         if item.command == MAV_CMD_DO_CHANGE_SPEED:
             if item.param2 > 0:
-                self._mission_cruise_m_s = float(item.param2)
+                self.cruise_override_m_s = float(item.param2)
             self._item_reached(status, position)
             return
         if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH or item.command in PASS_THROUGH_COMMANDS:
@@ -258,8 +260,6 @@ class Navigator:
             else:
                 self.trajectory.go_to(self._takeoff_target, self._limits())
             return
-        if item.command == MAV_CMD_NAV_LAND:
-            self._land_target = target
         self.trajectory.go_to(target, self._limits(), self._corner_velocity(status, target, position))
         if math.isfinite(item.param4) and item.command == MAV_CMD_NAV_WAYPOINT:
             self._yaw_sp = math.radians(item.param4)
@@ -331,7 +331,6 @@ class Navigator:
         if item.command == MAV_CMD_NAV_LAND:
             if dist_h < acc_rad and self.trajectory.finished:
                 self._start_descent(status, position)
-                self._landing_for_mission = True
             return
         if dist_h <= acc_rad and dist_v <= self.params["NAV_MC_ALT_RAD"]:
             hold_s = item.param1 if item.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME) else 0.0
@@ -425,7 +424,7 @@ class Navigator:
         # Mission takeoff: reached inside NAV_MC_ALT_RAD.
         if abs(position[2] - target[2]) <= self.params["NAV_MC_ALT_RAD"]:
             status.landed_state = LANDED_IN_AIR
-            if getattr(self, "_mission_takeoff", False):
+            if self._mission_takeoff:
                 self.phase = Phase.MISSION_ITEM
                 self._item_reached(status, position)
             else:
