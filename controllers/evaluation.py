@@ -148,6 +148,7 @@ def run_closed_loop(
     max_time_s: float = 400.0,
     drop_fixes: tuple[float, float] | None = None,
     progress: bool = False,
+    fix_std_m: float | None = None,
 ) -> RunLog:
     """Fly one walk in simulated time with ``controller`` = "mpc" or "pd".
 
@@ -194,7 +195,7 @@ def run_closed_loop(
             withheld = drop_fixes is not None and drop_fixes[0] <= t < drop_fixes[1]
             if not withheld:
                 fix = ws.position_ned_m + (rng.normal(0.0, vip_noise_m, 3) * np.array([1, 1, 0]) if vip_noise_m > 0 else 0.0)
-                ctl.observe_vip(t, fix, None, max(vip_noise_m, 0.3))
+                ctl.observe_vip(t, fix, None, fix_std_m)
         s = veh.state
         kin = VehicleKinematics(t, s.position_ned_m.copy(), s.velocity_ned_m_s.copy(), float(s.yaw_rad))
         if controller == "mpc":

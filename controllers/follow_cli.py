@@ -165,7 +165,8 @@ async def _follow(args: argparse.Namespace) -> int:
                     ned = frame.to_ned(fx.latitude_deg, fx.longitude_deg)
                     ned = np.array([float(ned[0]), float(ned[1]), ground_down])
                     vel = None if fx.velocity_ned_m_s is None else np.array([fx.velocity_ned_m_s[0], fx.velocity_ned_m_s[1], 0.0])
-                    follower.observe_vip(fx.received_monotonic_s - t0, ned, vel, 1.0)
+                    # no std: FOLLOW_TARGET's position_cov is rarely filled in; the estimator measures the noise
+                    follower.observe_vip(fx.received_monotonic_s - t0, ned, vel, None)
 
             feed(pending)
             async with vehicle.offboard() as session:

@@ -72,7 +72,6 @@ class FollowerConfig:
     target_distance_m: float | None = None
     target_height_m: float | None = None
     follow_angle_deg: float = 180.0  # where around the VIP, PX4 FLW_TGT_FA convention: 180 = behind
-    lookahead_s: float | None = None  # Ruckig target time ahead; None = one MPC period
     vip_lost_after_s: float = 3.0
     lost_climb_m: float = 2.0
     approach_done_m: float = 1.0
@@ -80,16 +79,19 @@ class FollowerConfig:
     tracking_offset_time_constant_s: float = 1.5
     max_tracking_offset_m: float = 2.0
     max_speed_xy_m_s: float = 5.0
-    max_jerk_xy_m_s3: float = 2.0  # well below PX4 Follow-Me's measured 2.8 m/s^3 peak
-    # None: PX4's MPC_YAWRAUTO_ACC (20 deg/s^2). PX4 applies no yaw-acceleration limit in
-    # OFFBOARD, so a faster orbit may use more (45 with predict_turns, see docs).
-    max_yaw_accel_deg_s2: float | None = None
+    max_jerk_xy_m_s3: float = 2.5  # norm the plan stays within; below PX4 Follow-Me's measured 2.8 m/s^3 peak
+    # PX4 applies no yaw-acceleration limit in OFFBOARD; MPC_YAWRAUTO_ACC (20 deg/s^2, auto
+    # modes) turns the camera too slowly through an orbit.  None: the autopilot's value.
+    max_yaw_accel_deg_s2: float | None = 60.0
     camera: CameraModel = field(default_factory=CameraModel)
     vip: VipModel = field(default_factory=VipModel)
     band: BandConfig = field(default_factory=BandConfig)
     estimator: VipEstimatorConfig = field(default_factory=VipEstimatorConfig)
     horizon_steps: int = 20
-    predict_turns: bool = False  # constant-turn VIP prediction while the VIP turns (see docs)
+    split_limits_along_plan: bool = False  # see SetpointSmoother(allocate_horizontal_limits=...)
+    limit_split_window_s: float = 0.5  # plan time whose needs split the stream's norm limits per axis
+    mpc_step_s: float | None = None  # MPC discretisation step; None = one MPC period
+    predict_turns: bool = True  # constant-turn VIP prediction while the VIP turns (see docs)
 
     def __post_init__(self) -> None:
         if not (0 < self.mpc_rate_hz <= self.setpoint_rate_hz):
@@ -128,23 +130,28 @@ class Follower:
 
     def __init__(self, config: FollowerConfig | None = None, autopilot_limits: MotionLimits | None = None) -> None:
         self.config = cfg = config or FollowerConfig()
-        lim = follower_limits(autopilot_limits or MotionLimits(), cfg.max_speed_xy_m_s, cfg.max_jerk_xy_m_s3)
+        autopilot = autopilot_limits or MotionLimits()
+        # The stream (Ruckig) is bounded by the autopilot's limits as norms: each MPC target
+        # splits them into per-axis limits along the segment's direction (see
+        # SetpointSmoother).  The follower's own, calmer jerk cap is a norm the MPC plans
+        # within, a little inside the stream's limits so that Ruckig only has to follow.
+        lim = follower_limits(autopilot, cfg.max_speed_xy_m_s, autopilot.max_jerk_xy_m_s3)
         if cfg.max_yaw_accel_deg_s2 is not None:
             lim = replace(lim, max_yaw_accel_rad_s2=math.radians(cfg.max_yaw_accel_deg_s2))
         self.limits = lim
-        # The MPC plans a little inside the stream's per-axis limits (Ruckig bounds each
-        # axis; horizontal axes get limit/sqrt(2)) so that Ruckig only has to follow.
-        s2 = math.sqrt(2.0)
+        # per-axis share of the norm the plan may use on any axis: all of it when the stream's
+        # limits follow the plan's direction, 1/sqrt(2) with the fixed split
+        split = 1.0 if cfg.split_limits_along_plan else 1.0 / math.sqrt(2.0)
         self.mpc = MpcFollower(MpcConfig(
-            horizon_steps=cfg.horizon_steps, step_s=1.0 / cfg.mpc_rate_hz,
-            max_speed_xy_m_s=0.9 * lim.max_speed_xy_m_s / s2, max_speed_up_m_s=0.9 * lim.max_speed_up_m_s,
-            max_speed_down_m_s=0.9 * lim.max_speed_down_m_s, max_accel_xy_m_s2=0.85 * lim.max_accel_xy_m_s2 / s2,
+            horizon_steps=cfg.horizon_steps, step_s=cfg.mpc_step_s or 1.0 / cfg.mpc_rate_hz,
+            max_speed_xy_m_s=0.9 * split * lim.max_speed_xy_m_s, max_speed_up_m_s=0.9 * lim.max_speed_up_m_s,
+            max_speed_down_m_s=0.9 * lim.max_speed_down_m_s, max_accel_xy_m_s2=0.9 * split * lim.max_accel_xy_m_s2,
             max_accel_z_m_s2=0.85 * min(lim.max_accel_up_m_s2, lim.max_accel_down_m_s2),
-            max_jerk_xy_m_s3=0.9 * lim.max_jerk_xy_m_s3 / s2, max_jerk_z_m_s3=0.9 * lim.max_jerk_z_m_s3,
+            max_jerk_xy_m_s3=min(cfg.max_jerk_xy_m_s3, 0.9 * lim.max_jerk_xy_m_s3), max_jerk_z_m_s3=0.9 * lim.max_jerk_z_m_s3,
             max_yaw_rate_rad_s=0.9 * lim.max_yaw_rate_rad_s, max_yaw_accel_rad_s2=0.95 * lim.max_yaw_accel_rad_s2,
             weight_slack_l1=50.0, weight_slack_l2=50.0, osqp_eps=1e-3,
         ))
-        self.smoother = SetpointSmoother(lim, 1.0 / cfg.setpoint_rate_hz)
+        self.smoother = SetpointSmoother(lim, 1.0 / cfg.setpoint_rate_hz, allocate_horizontal_limits=cfg.split_limits_along_plan)
         self.smoother.yaw_gain_1_s = 0.0  # the MPC closes the yaw loop
         self.estimator = VipEstimator(cfg.estimator)
         self.nominal_band = derive_band(cfg.camera, cfg.vip, cfg.band)
@@ -153,6 +160,8 @@ class Follower:
         self.events: list[FollowerEvent] = []
         self.obstacles: list[KeepOutCircle] = []
         self.last_plan: MpcResult | None = None
+        self._plan_need: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._plan_steps = 0
         self.last_setpoint: Setpoint | None = None
         self.last_band: Band = self.nominal_band
         self._next_mpc_s = -math.inf
@@ -253,11 +262,13 @@ class Follower:
             if self._hold_target is None:
                 self._begin_hold(0.0)
             self.smoother.set_target(self._hold_target, np.zeros(3), np.zeros(3), self._hold_yaw, 0.0)
-        elif t_s >= self._next_mpc_s - 1e-9:
-            self._next_mpc_s = t_s + 1.0 / cfg.mpc_rate_hz
-            self.estimator.advance_heading(t_s)
-            est = self.estimator.estimate(t_s)
-            self._run_mpc(t_s, est)
+        else:
+            if t_s >= self._next_mpc_s - 1e-9:
+                self._next_mpc_s = t_s + 1.0 / cfg.mpc_rate_hz
+                self.estimator.advance_heading(t_s)
+                est = self.estimator.estimate(t_s)
+                self._run_mpc(t_s, est)
+            self._aim_at_plan(t_s)
         sp = self.smoother.step()
         self.last_setpoint = sp
         return sp
@@ -303,20 +314,43 @@ class Follower:
         )
         plan = self.mpc.solve(inp)
         self.last_plan = plan
+        self._plan_steps = 0
         self.mpc_statuses[plan.status] = self.mpc_statuses.get(plan.status, 0) + 1
         if plan.is_fallback:
             self._event(t_s, "mpc_fallback", f"{plan.status}: {plan.message}")
-        # Aim Ruckig at the plan's state one MPC period ahead: the plan is jerk-feasible from the
-        # stream's state, so Ruckig reaches it on time and the next plan starts where it arrives.
-        ahead_s = cfg.lookahead_s if cfg.lookahead_s is not None else 1.0 / cfg.mpc_rate_hz
-        # Yaw: the plan starts at the stream's yaw, so its rate is the command (no extra
-        # feedback: a P term on "plan yaw ahead - stream yaw" would feed the rate back on itself).
-        pt, vt, at, yt, yrt = plan.state_at(t_s + ahead_s)
-        self.smoother.set_target(pt, vt, at, yt, yrt, arrive_in_s=ahead_s)
+        # what the next half second of the plan needs per axis: the stream's norm limits are
+        # split along it (smoothly, as the plan turns), see SetpointSmoother
+        k = max(2, round(cfg.limit_split_window_s / plan._step_s))
+        self._plan_need = (np.abs(plan.velocities_ned_m_s[:k + 1]).max(axis=0),
+                           np.abs(plan.accelerations_ned_m_s2[:k + 1]).max(axis=0), np.abs(plan.jerks_ned_m_s3[:k]).max(axis=0))
         if self.state == APPROACH:
             ref = self.follow_point(est)
             if np.linalg.norm(p[:3] + self.tracking_offset_ned_m - ref) < cfg.approach_done_m:
                 self._set_state(t_s, FOLLOW, "at the follow point")
+
+    def _aim_at_plan(self, t_s: float) -> None:
+        """Aim Ruckig at the plan's state one setpoint period ahead, every period.
+
+        The plan starts at the stream's state and is jerk-feasible inside the stream's
+        limits, so Ruckig reaches each sample exactly and the stream *is* the plan
+        sampled at 50 Hz: its jerk is the plan's (piecewise constant, within the cap).
+        Aiming further ahead lets Ruckig choose its own time-optimal profile to get
+        there, which is bang-bang at the jerk limit (measured: stream jerk RMS 3.3
+        m/s^3 at a 4 m/s^3 limit).  Ruckig stays the guard: a target it cannot reach
+        (after a re-anchor, a fallback plan) is approached within the limits.
+        Yaw: the plan starts at the stream's yaw, so its rate is the command (no extra
+        feedback: a P term on "plan yaw - stream yaw" would feed the rate back on itself).
+        """
+        plan = self.last_plan
+        if plan is None:
+            return
+        # The plan is sampled on the stream's clock (one period per step since it was made),
+        # not the caller's: a real loop's timing jitter of a few milliseconds would otherwise
+        # ask Ruckig for a sample displaced by v * jitter in one period (infeasible, measured:
+        # +-4 ms of jitter made the stream diverge).
+        self._plan_steps += 1
+        pt, vt, at, yt, yrt = plan.state_at(plan.time_s + self._plan_steps * self.smoother.period_s)
+        self.smoother.set_target(pt, vt, at, yt, yrt, arrive_in_s=self.smoother.period_s, horizontal_need=self._plan_need)
 
     def _reference_heading(self, est: VipEstimate) -> float:
         """The direction the follow point is placed against (behind = the VIP's heading)."""

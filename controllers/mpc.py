@@ -67,9 +67,9 @@ class MpcConfig:
     max_speed_xy_m_s: float = 4.0
     max_speed_up_m_s: float = 1.5
     max_speed_down_m_s: float = 1.0
-    max_accel_xy_m_s2: float = 2.0  # per horizontal axis (box, as Ruckig)
+    max_accel_xy_m_s2: float = 2.0  # horizontal norm (8-sided polygon inside the disc)
     max_accel_z_m_s2: float = 1.5
-    max_jerk_xy_m_s3: float = 1.3  # per horizontal axis
+    max_jerk_xy_m_s3: float = 1.8  # horizontal norm (8-sided polygon inside the disc, hard)
     max_jerk_z_m_s3: float = 1.3
     max_yaw_rate_rad_s: float = math.radians(45.0)
     max_yaw_accel_rad_s2: float = math.radians(60.0)
@@ -82,10 +82,10 @@ class MpcConfig:
     weight_terminal_velocity: float = 4.0
     weight_terminal_accel: float = 4.0
     weight_terminal_yaw_rate: float = 20.0
-    weight_range: float = 3.0
+    weight_range: float = 6.0
     weight_velocity_match: float = 0.6
     weight_accel: float = 0.3
-    weight_jerk: float = 0.5
+    weight_jerk: float = 1.0
     weight_yaw: float = 10.0
     weight_yaw_rate: float = 0.1
     weight_yaw_accel: float = 0.2
@@ -96,7 +96,8 @@ class MpcConfig:
     osqp_max_iter: int = 4000
     osqp_eps: float = 1e-4
     fallback_plan_max_age_s: float = 0.5
-    max_predicted_turn_rad: float = math.radians(90.0)
+    max_predicted_turn_rad: float = math.radians(45.0)  # a walker finishes turns; more overshoots their end
+    match_reference_velocity: bool = True  # velocity cost against the reference point's velocity (False: the VIP's)
 
     @property
     def horizon_s(self) -> float:
@@ -196,6 +197,12 @@ def predict_vip_path(position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray, h
     prev = np.concatenate([v[None, :], vel[:-1]], axis=0)
     pos = np.asarray(position_ned_m, dtype=float)[None, :] + np.cumsum(0.5 * (prev + vel) * dt[:, None], axis=0)
     return pos, vel, heading_rad + turn
+
+
+def _clip_norm(rows: np.ndarray, limit: float) -> np.ndarray:
+    """Scale each row (a horizontal vector) down to at most ``limit`` in norm."""
+    norm = np.linalg.norm(rows, axis=1, keepdims=True)
+    return rows * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
 
 
 def _unit_polygon(sides: int) -> np.ndarray:
@@ -318,15 +325,23 @@ class MpcFollower:
             g_ineq += [xk[10] - s_yaw[k], xk[10] + s_yaw[k]]
             lb_ineq += [-inf, -cfg.max_yaw_rate_rad_s]
             ub_ineq += [cfg.max_yaw_rate_rad_s, inf]
-            # acceleration boxes (soft: the stream's current acceleration may sit on the limit)
-            for axis, a_lim in ((0, cfg.max_accel_xy_m_s2), (1, cfg.max_accel_xy_m_s2), (2, cfg.max_accel_z_m_s2)):
-                g_ineq += [ak[axis] - s_acc[k], ak[axis] + s_acc[k]]
-                lb_ineq += [-inf, -a_lim]
-                ub_ineq += [a_lim, inf]
-            # jerk and yaw-acceleration boxes (hard)
-            g_ineq += [uk[0], uk[1], uk[2], uk[3]]
-            lb_ineq += [-cfg.max_jerk_xy_m_s3, -cfg.max_jerk_xy_m_s3, -cfg.max_jerk_z_m_s3, -cfg.max_yaw_accel_rad_s2]
-            ub_ineq += [cfg.max_jerk_xy_m_s3, cfg.max_jerk_xy_m_s3, cfg.max_jerk_z_m_s3, cfg.max_yaw_accel_rad_s2]
+            # acceleration: horizontal polygon and vertical box (soft: the stream's current
+            # acceleration may sit on the limit)
+            for c in poly:
+                g_ineq.append(c[0] * ak[0] + c[1] * ak[1] - s_acc[k])
+                lb_ineq.append(-inf)
+                ub_ineq.append(cfg.max_accel_xy_m_s2 * poly_scale)
+            g_ineq += [ak[2] - s_acc[k], ak[2] + s_acc[k]]
+            lb_ineq += [-inf, -cfg.max_accel_z_m_s2]
+            ub_ineq += [cfg.max_accel_z_m_s2, inf]
+            # jerk: horizontal polygon, vertical and yaw-acceleration boxes (hard; u = 0 meets them)
+            for c in poly:
+                g_ineq.append(c[0] * uk[0] + c[1] * uk[1])
+                lb_ineq.append(-inf)
+                ub_ineq.append(cfg.max_jerk_xy_m_s3 * poly_scale)
+            g_ineq += [uk[2], uk[3]]
+            lb_ineq += [-cfg.max_jerk_z_m_s3, -cfg.max_yaw_accel_rad_s2]
+            ub_ineq += [cfg.max_jerk_z_m_s3, cfg.max_yaw_accel_rad_s2]
             # keep-out circles, linearised: n . p >= n . c + r - s
             for j in range(n_circ):
                 idx = k * n_circ + j
@@ -434,6 +449,8 @@ class MpcFollower:
         normals_k = np.stack([-heads_k[:, 1], heads_k[:, 0]], axis=1)
         ref_k = np.column_stack([vip_k[:, 0:2] - target[0] * heads_k + target[2] * normals_k,
                                  vip_k[:, 2] - inp.vip_height_m - target[1]])
+        # The velocity to match is the reference point's (it orbits while the VIP turns), not the VIP's.
+        ref_vel_k = self._reference_velocity(vip_p, vip_v, inp, target, t_k, vel_k) if cfg.match_reference_velocity else vel_k
         if self._z_warm is not None:
             xs_prev, _ = self._unpack(self._z_warm, x0)
             lin_k = xs_prev[1:, 0:3]
@@ -485,7 +502,7 @@ class MpcFollower:
             yaw_ref[k] = prev
 
         p_vec = np.concatenate([
-            x0, self._u_prev, vip_k.T.reshape(-1, order="F"), vel_k.T.reshape(-1, order="F"),
+            x0, self._u_prev, vip_k.T.reshape(-1, order="F"), ref_vel_k.T.reshape(-1, order="F"),
             heads_k.T.reshape(-1, order="F"), target, [inp.vip_height_m], band_a.reshape(-1, order="F"), band_b,
             [cfg.max_lateral_offset_m], yaw_ref, normals.reshape(-1, order="F"), rhs, range_dir.reshape(-1, order="F"),
         ])
@@ -521,12 +538,29 @@ class MpcFollower:
         self._last_result = result
         return result
 
+    def _reference_velocity(self, vip_p: np.ndarray, vip_v: np.ndarray, inp: MpcProblemInput, target: np.ndarray,
+                            t_k: np.ndarray, vel_k: np.ndarray) -> np.ndarray:
+        """d/dt of the reference point (central difference of the predicted path)."""
+        eps = 0.01
+        out = []
+        for sign in (-1.0, 1.0):
+            p, _v, psi = predict_vip_path(vip_p, vip_v, inp.vip_heading_rad, inp.vip_turn_rate_rad_s, t_k + sign * eps,
+                                          self.config.max_predicted_turn_rad)
+            h = np.stack([np.cos(psi), np.sin(psi)], axis=1)
+            nrm = np.stack([-h[:, 1], h[:, 0]], axis=1)
+            out.append(p[:, 0:2] - target[0] * h + target[2] * nrm)
+        vel = vel_k.copy()
+        vel[:, 0:2] = (out[1] - out[0]) / (2 * eps)
+        return vel
+
     def _exact_rollout(self, x0: np.ndarray, us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Clip the inputs into their hard bounds (OSQP meets them only to its tolerance) and
         re-integrate the model, so the plan is exactly dynamically consistent and within limits."""
         cfg, dt = self.config, self.config.step_s
-        lim = np.array([cfg.max_jerk_xy_m_s3, cfg.max_jerk_xy_m_s3, cfg.max_jerk_z_m_s3, cfg.max_yaw_accel_rad_s2])
-        us = np.clip(us, -lim, lim)
+        us = us.copy()
+        us[:, 0:2] = _clip_norm(us[:, 0:2], cfg.max_jerk_xy_m_s3)
+        us[:, 2] = np.clip(us[:, 2], -cfg.max_jerk_z_m_s3, cfg.max_jerk_z_m_s3)
+        us[:, 3] = np.clip(us[:, 3], -cfg.max_yaw_accel_rad_s2, cfg.max_yaw_accel_rad_s2)
         xs = np.empty((len(us) + 1, len(x0)))
         xs[0] = x0
         for k, u in enumerate(us):
@@ -593,11 +627,12 @@ class MpcFollower:
             last = self._last_result
             p, v, a, yaw, yr = last.state_at(inp.time_s if math.isfinite(inp.time_s) else last.time_s)
         ps, vs, accs, jerks, yaws, yrs = [p.copy()], [v.copy()], [a.copy()], [], [yaw], [yr]
-        a_lim = np.array([cfg.max_accel_xy_m_s2, cfg.max_accel_xy_m_s2, cfg.max_accel_z_m_s2])
-        j_lim = np.array([cfg.max_jerk_xy_m_s3, cfg.max_jerk_xy_m_s3, cfg.max_jerk_z_m_s3])
         for _ in range(n):
-            a_wanted = np.clip(-v / 1.0, -a_lim, a_lim)
-            j = np.clip((a_wanted - a) / dt, -j_lim, j_lim)
+            a_wanted = np.append(_clip_norm(-v[None, 0:2], cfg.max_accel_xy_m_s2)[0],
+                                 np.clip(-v[2], -cfg.max_accel_z_m_s2, cfg.max_accel_z_m_s2))
+            j_raw = (a_wanted - a) / dt
+            j = np.append(_clip_norm(j_raw[None, 0:2], cfg.max_jerk_xy_m_s3)[0],
+                          np.clip(j_raw[2], -cfg.max_jerk_z_m_s3, cfg.max_jerk_z_m_s3))
             p = p + v * dt + a * dt**2 / 2 + j * dt**3 / 6
             v = v + a * dt + j * dt**2 / 2
             a = a + j * dt

@@ -1,14 +1,22 @@
 """VIP state from sparse, noisy position fixes: a constant-velocity Kalman filter
-plus a rate-limited heading.
+with a fix-noise estimate, plus a smoothed heading and turn rate.
 
-Why: a follow target arrives at 1-10 Hz with metres of noise (a phone's GPS in
-FOLLOW_TARGET, a detector's box).  PX4 Follow-Me passes that noise almost
-straight into the motion (jerk x6 with 1 m noise) and takes its heading from
-a velocity it does not know well (PX4 #17473).  Here the filter gives a
-position and velocity at any query time, and the heading that defines
-"behind" turns at most ``max_heading_rate_rad_s`` and only while the VIP
-actually walks, so a standing VIP does not spin the drone around and a U-turn
-becomes an orbit, not a jump.
+Why: a follow target arrives at 1-10 Hz with anything from centimetres (a
+tracker on a clean image, a simulator) to metres of noise (a phone's GPS in
+FOLLOW_TARGET).  PX4 Follow-Me passes that noise almost straight into the
+motion (jerk x6 with 1 m noise) and takes its heading from a velocity it does
+not know well (PX4 #17473).  Here:
+
+* the filter's measurement noise, unless the caller gives one, is *measured*:
+  the distance of each fix from the chord of its neighbours (for a smooth walk
+  that is noise, plus a little curvature); so clean fixes give a filter that
+  sees a stop within a few tenths of a second and noisy ones a calm filter;
+* the heading that defines "behind" follows the velocity's direction through
+  a critically damped second-order filter (time constant
+  ``heading_time_constant_s``, longer for noisier fixes) that removes the gait's sway (~0.9 Hz) and
+  yields the turn rate as its own state, bounded by
+  ``max_heading_rate_rad_s``; it moves only while the VIP actually walks, so
+  a standing VIP does not spin the drone around.
 """
 
 from __future__ import annotations
@@ -26,16 +34,21 @@ class VipEstimatorConfig:
     """Noise model and heading behaviour.
 
     ``accel_noise_m_s2``: white-acceleration spectral density of a walker
-    (turns, stops); ``position_noise_m``: default fix std when a fix has none.
+    (turns, stops); ``position_noise_m``: the fix std assumed until the fixes
+    have been measured (used when a fix comes without one).
     """
 
-    accel_noise_m_s2: float = 0.7
-    position_noise_m: float = 0.5
+    accel_noise_m_s2: float = 1.5
+    position_noise_m: float = 0.5  # until the fixes themselves say otherwise
+    min_position_noise_m: float = 0.05
+    max_position_noise_m: float = 5.0
+    noise_estimate_gain: float = 0.1  # EWMA weight of each new chord residual
     min_walking_speed_m_s: float = 0.35
-    max_heading_rate_rad_s: float = math.radians(35.0)
+    max_heading_rate_rad_s: float = math.radians(90.0)
+    heading_time_constant_s: float = 0.3
+    heading_time_constant_per_noise_s_m: float = 0.5  # added per metre of measured fix noise
+    stopped_turn_rate_time_constant_s: float = 0.2
     gate_sigma: float = 6.0
-    turn_rate_time_constant_s: float = 0.4
-    max_turn_rate_rad_s: float = math.radians(90.0)
 
 
 @dataclass(frozen=True)
@@ -46,7 +59,7 @@ class VipEstimate:
     heading_rad: float  # the smoothed, rate-limited heading ("behind" is opposite to it)
     position_std_m: float
     age_s: float  # time since the last accepted fix
-    turn_rate_rad_s: float = 0.0  # low-passed rate of the velocity direction (0 unless walking)
+    turn_rate_rad_s: float = 0.0  # the heading filter's rate (decays to 0 while the VIP stands)
 
     @property
     def speed_m_s(self) -> float:
@@ -64,9 +77,9 @@ class VipEstimator:
         self._last_fix_s: float | None = None
         self._heading: float | None = None
         self._heading_t: float | None = None
-        self._raw_heading: float | None = None
-        self._raw_heading_t: float | None = None
         self._turn_rate = 0.0
+        self._recent: list[tuple[float, np.ndarray]] = []  # last two fixes (t, horizontal position)
+        self._noise_var = self.config.position_noise_m**2
         self.rejected_count = 0
         self.fix_count = 0
 
@@ -105,7 +118,10 @@ class VipEstimator:
         if not (math.isfinite(t_s) and np.all(np.isfinite(pos))):
             self.rejected_count += 1
             return False
-        std = self.config.position_noise_m if position_std_m is None or not math.isfinite(position_std_m) else max(0.05, position_std_m)
+        if position_std_m is None or not math.isfinite(position_std_m):
+            std = self.measured_noise_m
+        else:
+            std = max(self.config.min_position_noise_m, float(position_std_m))
         vel = None if velocity_ned_m_s is None else np.asarray(velocity_ned_m_s, dtype=float).reshape(3)
         if vel is not None and not np.all(np.isfinite(vel)):
             vel = None
@@ -115,6 +131,7 @@ class VipEstimator:
             self._t = t_s
             self._last_fix_s = t_s
             self.fix_count += 1
+            self._recent = [(t_s, pos[:2].copy())]
             if heading_rad is not None and math.isfinite(heading_rad):
                 self._heading, self._heading_t = float(heading_rad), t_s
             return True
@@ -142,44 +159,77 @@ class VipEstimator:
         self._p = (np.eye(6) - k @ h) @ self._p
         self._last_fix_s = t_s
         self.fix_count += 1
+        self._update_noise_estimate(t_s, pos)
         self._update_heading(t_s, heading_rad)
         return True
 
-    def _update_turn_rate(self, t_s: float, speed: float) -> None:
-        """Low-passed rate of the velocity direction: how fast the VIP is turning now."""
+    @property
+    def measured_noise_m(self) -> float:
+        """The fix noise (std, metres) the filter assumes when a fix comes without one."""
         cfg = self.config
-        if speed < cfg.min_walking_speed_m_s:
-            self._raw_heading = None
-            self._turn_rate = 0.0
-            return
-        raw = math.atan2(self._x[4], self._x[3])
-        if self._raw_heading is not None and t_s > self._raw_heading_t:
-            dt = t_s - self._raw_heading_t
-            rate = math.remainder(raw - self._raw_heading, 2 * math.pi) / dt
-            k = min(1.0, dt / cfg.turn_rate_time_constant_s)
-            self._turn_rate += k * (float(np.clip(rate, -cfg.max_turn_rate_rad_s, cfg.max_turn_rate_rad_s)) - self._turn_rate)
-        self._raw_heading, self._raw_heading_t = raw, t_s
+        return float(np.clip(math.sqrt(self._noise_var), cfg.min_position_noise_m, cfg.max_position_noise_m))
 
-    def _update_heading(self, t_s: float, heading_hint_rad: float | None, new_fix: bool = True) -> None:
+    def _update_noise_estimate(self, t_s: float, pos: np.ndarray) -> None:
+        """EWMA of the middle fix's distance from the chord of its neighbours.
+
+        For three fixes of a smooth path the middle one lies on the chord up to
+        the path's curvature; with independent noise of std s per axis the
+        residual r has E|r|^2 = 2 s^2 (1 + w0^2 + w2^2) over two axes, where
+        w0, w2 are the chord's interpolation weights (1/2 each for even spacing).
+        """
+        self._recent.append((t_s, pos[:2].copy()))
+        if len(self._recent) > 3:
+            self._recent.pop(0)
+        if len(self._recent) < 3:
+            return
+        (t0, p0), (t1, p1), (t2, p2) = self._recent
+        if not (t0 < t1 < t2):
+            return
+        w2 = (t1 - t0) / (t2 - t0)
+        w0 = 1.0 - w2
+        r = p1 - (w0 * p0 + w2 * p2)
+        sample = float(r @ r) / (2.0 * (1.0 + w0 * w0 + w2 * w2))
+        g = self.config.noise_estimate_gain
+        self._noise_var += g * (sample - self._noise_var)
+
+    def _update_heading(self, t_s: float, heading_hint_rad: float | None) -> None:
+        """Advance the heading filter to ``t_s`` towards the velocity's direction.
+
+        Critically damped: psi'' = w^2 (direction - psi) - 2 w psi', w = 1/time constant,
+        with |psi'| <= max_heading_rate; while the VIP stands, psi stays and psi' decays.
+        """
         cfg = self.config
         v = self._x[3:5]
         speed = float(np.linalg.norm(v))
-        if new_fix:
-            self._update_turn_rate(t_s, speed)
-        if speed >= cfg.min_walking_speed_m_s:
-            wanted = math.atan2(v[1], v[0])
-        elif heading_hint_rad is not None and math.isfinite(heading_hint_rad) and self._heading is None:
-            wanted = float(heading_hint_rad)
-        else:
-            self._heading_t = t_s if self._heading is not None else self._heading_t
-            return
+        walking = speed >= cfg.min_walking_speed_m_s
         if self._heading is None:
-            self._heading, self._heading_t = wanted, t_s
+            if walking:
+                self._heading = math.atan2(v[1], v[0])
+            elif heading_hint_rad is not None and math.isfinite(heading_hint_rad):
+                self._heading = float(heading_hint_rad)
+            else:
+                return
+            self._heading_t, self._turn_rate = t_s, 0.0
             return
-        dt = max(0.0, t_s - (self._heading_t or t_s))
-        step = math.remainder(wanted - self._heading, 2 * math.pi)
-        max_step = cfg.max_heading_rate_rad_s * dt
-        self._heading = math.remainder(self._heading + float(np.clip(step, -max_step, max_step)), 2 * math.pi)
+        dt = t_s - (self._heading_t if self._heading_t is not None else t_s)
+        if dt <= 0.0:
+            return
+        # noisier fixes -> a noisier velocity direction -> a slower heading (the measured noise)
+        w = 1.0 / (cfg.heading_time_constant_s + cfg.heading_time_constant_per_noise_s_m * self.measured_noise_m)
+        direction = math.atan2(v[1], v[0])
+        psi, rate = self._heading, self._turn_rate
+        steps = max(1, math.ceil(dt / 0.02))
+        h = dt / steps
+        for _ in range(steps):
+            if walking:
+                err = math.remainder(direction - psi, 2 * math.pi)
+                rate += h * (w * w * err - 2.0 * w * rate)
+                rate = max(-cfg.max_heading_rate_rad_s, min(cfg.max_heading_rate_rad_s, rate))
+            else:
+                rate *= math.exp(-h / cfg.stopped_turn_rate_time_constant_s)
+            psi += h * rate
+        self._heading = math.remainder(psi, 2 * math.pi)
+        self._turn_rate = rate
         self._heading_t = t_s
 
     def estimate(self, t_s: float) -> VipEstimate | None:
@@ -197,6 +247,6 @@ class VipEstimator:
                            self._turn_rate)
 
     def advance_heading(self, t_s: float) -> None:
-        """Let the rate-limited heading keep turning between fixes (called by the follower)."""
+        """Let the heading filter run on between fixes (called by the follower)."""
         if self._t is not None:
-            self._update_heading(t_s, None, new_fix=False)
+            self._update_heading(t_s, None)

@@ -10,6 +10,7 @@ import pytest
 
 from controllers.evaluation import (
     PX4_FOLLOW_ME_10HZ,
+    PX4_FOLLOW_ME_NOISY,
     follow_metrics,
     plot_runs,
     run_closed_loop,
@@ -157,5 +158,56 @@ def test_noisy_fixes_do_not_pass_into_the_motion():
     log = run_closed_loop("mpc", legs, seed=4, vip_rate_hz=10.0, vip_noise_m=1.0, config=cfg)
     m = follow_metrics(log, legs, config=cfg)
     print("\n10 Hz fixes with 1 m noise:", json.dumps({k: round(m[k], 2) for k in FIGURES}))
-    assert m["jerk_rms_m_s3"] < 1.5 and m["jerk_peak_m_s3"] < 4.0
+    assert m["jerk_rms_m_s3"] < 0.5 * PX4_FOLLOW_ME_NOISY["jerk_rms_m_s3"] and m["jerk_peak_m_s3"] < 4.0
     assert m["vip_in_image_share"] >= 0.85
+
+
+def test_timing_jitter_of_a_real_loop_does_not_disturb_the_stream():
+    """A real offboard loop calls step() a few ms early or late; the plan is sampled on the
+    stream's own clock, so the stream stays the plan (jerk within the cap) and the drone follows."""
+    from controllers.smoothing import MotionLimits
+    from sitl.simulated_vehicle import SimulatedVehicle, TrajectorySetpoint
+    from sitl.walker import Walker
+
+    rng = np.random.default_rng(0)
+    veh = SimulatedVehicle(seed=0)
+    veh.reset(position_ned_m=np.array([-5.0, 0.0, -5.0]), yaw_rad=0.0, in_air=True)
+    walker = Walker([Walk(40.0, 1.3), Turn(90.0, 45.0, 1.2), Walk(10.0, 1.3)], seed=0)
+    cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
+    f = Follower(cfg, MotionLimits.from_px4(veh.params))
+    t, acc, dist = 0.0, [], []
+    for i in range(2000):
+        if i % 5 == 0:
+            f.observe_vip(t, walker.state.position_ned_m)
+        s = veh.state
+        t_call = t + float(rng.uniform(-0.008, 0.008))
+        sp = f.step(t_call, VehicleKinematics(t_call, s.position_ned_m, s.velocity_ned_m_s, s.yaw_rad))
+        veh.set_setpoint(TrajectorySetpoint(sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2,
+                                            sp.yaw_rad, sp.yaw_rate_rad_s))
+        acc.append(sp.acceleration_ned_m_s2[:2])
+        veh.step(0.02)
+        walker.step(0.02)
+        t += 0.02
+        dist.append(float(np.linalg.norm(veh.state.position_ned_m[:2] - walker.state.position_ned_m[:2])))
+    jerk = np.linalg.norm(np.diff(np.array(acc), axis=0), axis=1) / 0.02
+    assert jerk.max() <= cfg.max_jerk_xy_m_s3 + 1e-6
+    assert 3.5 < min(dist[500:]) and max(dist[500:]) < 7.0
+
+
+@pytest.mark.parametrize("noise_m", [0.0, 1.0])
+def test_the_estimator_measures_the_fix_noise(noise_m):
+    """Clean fixes make a quick filter, 1 m of noise a calm one: the chord residuals tell which."""
+    from controllers.vip_estimator import VipEstimator
+    from sitl.walker import Walker
+
+    rng = np.random.default_rng(1)
+    est = VipEstimator()
+    walker = Walker([Walk(60.0, 1.3)], seed=0)
+    for i in range(300):
+        est.add_fix(i * 0.1, walker.state.position_ned_m + np.append(rng.normal(0.0, noise_m, 2), 0.0) if noise_m else
+                    walker.state.position_ned_m)
+        walker.step(0.1)
+    if noise_m == 0.0:
+        assert est.measured_noise_m <= 0.06
+    else:
+        assert 0.7 < est.measured_noise_m < 1.3

@@ -35,8 +35,9 @@ def _check_limits(plan, cfg: MpcConfig, tol: float = 2e-2) -> None:
     v, a, j = plan.velocities_ned_m_s[1:], plan.accelerations_ned_m_s2[1:], plan.jerks_ned_m_s3
     assert np.all(np.linalg.norm(v[:, :2], axis=1) <= cfg.max_speed_xy_m_s + tol)
     assert np.all(v[:, 2] <= cfg.max_speed_down_m_s + tol) and np.all(v[:, 2] >= -cfg.max_speed_up_m_s - tol)
-    assert np.all(np.abs(a[:, :2]) <= cfg.max_accel_xy_m_s2 + tol) and np.all(np.abs(a[:, 2]) <= cfg.max_accel_z_m_s2 + tol)
-    assert np.all(np.abs(j[:, :2]) <= cfg.max_jerk_xy_m_s3 + 1e-6) and np.all(np.abs(j[:, 2]) <= cfg.max_jerk_z_m_s3 + 1e-6)
+    # horizontal limits are norms (polygons inside the disc), vertical ones boxes
+    assert np.all(np.linalg.norm(a[:, :2], axis=1) <= cfg.max_accel_xy_m_s2 + tol) and np.all(np.abs(a[:, 2]) <= cfg.max_accel_z_m_s2 + tol)
+    assert np.all(np.linalg.norm(j[:, :2], axis=1) <= cfg.max_jerk_xy_m_s3 + 1e-6) and np.all(np.abs(j[:, 2]) <= cfg.max_jerk_z_m_s3 + 1e-6)
     assert np.all(np.abs(plan.yaw_rate_rad_s[1:]) <= cfg.max_yaw_rate_rad_s + tol)
 
 

@@ -38,9 +38,10 @@ def _assert_within(s: dict[str, np.ndarray], lim: MotionLimits, tol: float = 1e-
     assert np.abs(np.diff(s["p"], axis=0) / DT - 0.5 * (v[1:] + v[:-1])).max() < 1e-3
 
 
+@pytest.mark.parametrize("split", [False, True], ids=["fixed-split", "split-along-target"])
 @pytest.mark.parametrize("limits", [MotionLimits(), follower_limits(MotionLimits())])
-def test_random_targets_never_exceed_velocity_acceleration_or_jerk(limits):
-    sm = SetpointSmoother(limits, DT)
+def test_random_targets_never_exceed_velocity_acceleration_or_jerk(limits, split):
+    sm = SetpointSmoother(limits, DT, allocate_horizontal_limits=split)
     sm.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3), 0.0)
     rng = np.random.default_rng(3)
 
@@ -106,3 +107,30 @@ def test_limits_come_from_px4_parameters():
     assert capped.max_accel_xy_m_s2 <= lim.max_accel_xy_m_s2
     with pytest.raises(ValueError, match="positive"):
         MotionLimits(max_jerk_xy_m_s3=float("nan"))
+
+
+def test_a_reachable_sample_is_reached_exactly_without_bang_bang_jerk():
+    """Aimed one period ahead at samples of a constant-jerk trajectory, the stream *is* that
+    trajectory: jerk equal to the plan's, not Ruckig's time-optimal +-limit profile."""
+    lim = MotionLimits()
+    sm = SetpointSmoother(lim, DT)
+    sm.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3), 0.0)
+    jerk = np.array([0.8, -0.5, 0.0])
+    rows = []
+    for i in range(1, 60):
+        t = i * DT
+        sm.set_target(jerk * t**3 / 6, jerk * t**2 / 2, jerk * t, 0.0, arrive_in_s=DT)
+        rows.append(sm.step().acceleration_ned_m_s2)
+    measured = np.diff(np.array(rows), axis=0) / DT
+    assert np.allclose(measured, jerk, atol=1e-6)
+
+
+def test_one_target_with_a_duration_is_reached_on_time():
+    """Ruckig re-plans every period; the minimum duration counts down so the target is reached
+    when asked (not chased for ever at ``arrive_in_s`` away)."""
+    sm = SetpointSmoother(MotionLimits(), DT)
+    sm.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3), 0.0)
+    sm.set_target(np.array([2.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), 0.0, arrive_in_s=3.0)
+    positions = [sm.step().position_ned_m[0] for _ in range(200)]
+    arrived = next(i for i, x in enumerate(positions) if abs(x - 2.0) < 1e-6)
+    assert abs((arrived + 1) * DT - 3.0) <= 2 * DT
