@@ -131,10 +131,10 @@ class Follower:
     def __init__(self, config: FollowerConfig | None = None, autopilot_limits: MotionLimits | None = None) -> None:
         self.config = cfg = config or FollowerConfig()
         autopilot = autopilot_limits or MotionLimits()
-        # The stream (Ruckig) is bounded by the autopilot's limits as norms: each MPC target
-        # splits them into per-axis limits along the segment's direction (see
-        # SetpointSmoother).  The follower's own, calmer jerk cap is a norm the MPC plans
-        # within, a little inside the stream's limits so that Ruckig only has to follow.
+        # The stream (Ruckig) is bounded by the autopilot's limits as norms (limit/sqrt(2) per
+        # axis, or split along the plan's direction, see SetpointSmoother).  The follower's own,
+        # calmer jerk cap is a norm the MPC plans within, inside the stream's per-axis limits,
+        # so that Ruckig only has to follow the plan.
         lim = follower_limits(autopilot, cfg.max_speed_xy_m_s, autopilot.max_jerk_xy_m_s3)
         if cfg.max_yaw_accel_deg_s2 is not None:
             lim = replace(lim, max_yaw_accel_rad_s2=math.radians(cfg.max_yaw_accel_deg_s2))
@@ -209,6 +209,7 @@ class Follower:
             self._event(t_s, "vip_reacquired", "VIP fix received again")
             self._set_state(t_s, APPROACH, "VIP re-acquired")
             self.mpc.reset()
+            self._next_mpc_s = -math.inf  # plan from the hold at once (the last plan is stale)
         return ok
 
     def set_obstacles(self, circles: list[KeepOutCircle]) -> None:
@@ -224,6 +225,7 @@ class Follower:
         if self.state == STOP:
             self._set_state(t_s, APPROACH, "resumed")
             self.mpc.reset()
+            self._next_mpc_s = -math.inf
 
     # --- the loop -----------------------------------------------------------------------
     def start(self, vehicle: VehicleKinematics) -> None:
