@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.detectors.base import require_file
+from perception.detectors.base import open_onnx_session, require_file
 
 HOW_TO_GET = "export a semantic segmentation model (output 1 x C x h x w class scores) to ONNX and pass --segmentation onnx-seg:PATH"
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
@@ -29,15 +29,7 @@ class OnnxSemanticSegmenter:
 
     def __init__(self, model_path: Path | str, walkable_classes: tuple[int, ...] = (1,), normalise: bool = True) -> None:
         path = require_file(model_path, HOW_TO_GET)
-        try:
-            import onnxruntime as ort
-        except ImportError as exc:
-            raise ImportError("ONNX segmentation needs the 'onnx' extra: pip install onnxruntime") from exc
-        self.session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-        inp = self.session.get_inputs()[0]
-        self._input_name = inp.name
-        h, w = inp.shape[2], inp.shape[3]
-        self.input_size = (int(w) if isinstance(w, int) else 512, int(h) if isinstance(h, int) else 512)
+        self.session, self._input_name, self.input_size = open_onnx_session(path, "ONNX segmentation", 512)
         self.walkable_classes = np.array(walkable_classes, dtype=int)
         self.normalise = normalise
 

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from perception.depth.calibration import DepthCalibration
-from perception.detectors.base import require_file
+from perception.detectors.base import open_onnx_session, require_file
 
 HOW_TO_GET = "download an ONNX export from https://github.com/isl-org/MiDaS/releases yourself and pass --depth midas:PATH"
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
@@ -28,15 +28,7 @@ class MidasOnnxDepth:
 
     def __init__(self, model_path: Path | str, calibration: DepthCalibration | None = None) -> None:
         path = require_file(model_path, HOW_TO_GET)
-        try:
-            import onnxruntime as ort
-        except ImportError as exc:
-            raise ImportError("MiDaS ONNX needs the 'onnx' extra: pip install onnxruntime") from exc
-        self.session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-        inp = self.session.get_inputs()[0]
-        self._input_name = inp.name
-        h, w = inp.shape[2], inp.shape[3]
-        self.input_size = (int(w) if isinstance(w, int) else 256, int(h) if isinstance(h, int) else 256)
+        self.session, self._input_name, self.input_size = open_onnx_session(path, "MiDaS ONNX", 256)
         self.calibration = calibration
 
     def relative(self, frame_bgr: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ to implement ``detect(frame_bgr) -> list[Detection]``.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
@@ -31,6 +31,20 @@ def require_file(path: Path | str, how_to_get: str) -> Path:
     if not p.is_file():
         raise ModelFileMissing(p, how_to_get)
     return p
+
+
+def open_onnx_session(path: Path, what: str, default_size: int) -> tuple[Any, str, tuple[int, int]]:
+    """An onnxruntime CPU session, its input's name and (width, height) (``default_size``
+    for a dynamic axis).  Why here: every ONNX backend (detector, depth, segmentation)
+    needs the same opening and the same message when the 'onnx' extra is missing."""
+    try:
+        import onnxruntime as ort
+    except ImportError as exc:
+        raise ImportError(f"{what} needs the 'onnx' extra: pip install onnxruntime") from exc
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    inp = session.get_inputs()[0]
+    h, w = inp.shape[2], inp.shape[3]
+    return session, inp.name, (int(w) if isinstance(w, int) else default_size, int(h) if isinstance(h, int) else default_size)
 
 
 class Detector(Protocol):

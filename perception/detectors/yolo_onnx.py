@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.detectors.base import coco_kind, letterbox, nms_xyxy, require_file
+from perception.detectors.base import coco_kind, letterbox, nms_xyxy, open_onnx_session, require_file
 from perception.types import Detection
 
 HOW_TO_GET = ("export one with ultralytics: `yolo export model=yolov8n.pt format=onnx` "
@@ -71,15 +71,7 @@ class YoloOnnxDetector:
         self.keep_all_classes = keep_all_classes
         self.runtime = runtime
         if runtime == "onnxruntime":
-            try:
-                import onnxruntime as ort
-            except ImportError as exc:
-                raise ImportError("the ONNX detector needs the 'onnx' extra: pip install onnxruntime") from exc
-            self._session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-            inp = self._session.get_inputs()[0]
-            self._input_name = inp.name
-            shape = inp.shape
-            self.input_size = (int(shape[3]) if isinstance(shape[3], int) else 640, int(shape[2]) if isinstance(shape[2], int) else 640)
+            self._session, self._input_name, self.input_size = open_onnx_session(path, "the ONNX detector", 640)
         elif runtime == "opencv":
             import cv2
 
