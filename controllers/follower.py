@@ -320,11 +320,13 @@ class Follower:
         self.mpc_statuses[plan.status] = self.mpc_statuses.get(plan.status, 0) + 1
         if plan.is_fallback:
             self._event(t_s, "mpc_fallback", f"{plan.status}: {plan.message}")
-        # what the next half second of the plan needs per axis: the stream's norm limits are
-        # split along it (smoothly, as the plan turns), see SetpointSmoother
-        k = max(2, round(cfg.limit_split_window_s / plan._step_s))
-        self._plan_need = (np.abs(plan.velocities_ned_m_s[:k + 1]).max(axis=0),
-                           np.abs(plan.accelerations_ned_m_s2[:k + 1]).max(axis=0), np.abs(plan.jerks_ned_m_s3[:k]).max(axis=0))
+        if cfg.split_limits_along_plan:
+            # what the next half second of the plan needs per axis: the stream's norm limits are
+            # split along it (smoothly, as the plan turns), see SetpointSmoother
+            k = max(2, round(cfg.limit_split_window_s / plan._step_s))
+            self._plan_need = (np.abs(plan.velocities_ned_m_s[:k + 1]).max(axis=0),
+                               np.abs(plan.accelerations_ned_m_s2[:k + 1]).max(axis=0),
+                               np.abs(plan.jerks_ned_m_s3[:k]).max(axis=0))
         if self.state == APPROACH:
             ref = self.follow_point(est)
             if np.linalg.norm(p[:3] + self.tracking_offset_ned_m - ref) < cfg.approach_done_m:

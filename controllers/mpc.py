@@ -276,6 +276,13 @@ class MpcFollower:
         x_prev = x0
         u_last = u_prev
         inf = ca.inf
+
+        def within_polygon(vec: ca.SX, limit: float, slack) -> None:
+            """Horizontal norm of ``vec[0:2]`` <= limit (+ slack), as rows of the polygon."""
+            for c in poly:
+                g_ineq.append(c[0] * vec[0] + c[1] * vec[1] - slack)
+                lb_ineq.append(-inf)
+                ub_ineq.append(limit * poly_scale)
         for k in range(n):
             xk, uk = xs[:, k], us[:, k]
             g_eq.append(xk - f(x_prev, uk))
@@ -315,10 +322,7 @@ class MpcFollower:
             lb_ineq += [-inf, -lat_max]
             ub_ineq += [lat_max, inf]
             # speed polygon (soft) and vertical speed (soft)
-            for c in poly:
-                g_ineq.append(c[0] * vk[0] + c[1] * vk[1] - s_vel[k])
-                lb_ineq.append(-inf)
-                ub_ineq.append(cfg.max_speed_xy_m_s * poly_scale)
+            within_polygon(vk, cfg.max_speed_xy_m_s, s_vel[k])
             g_ineq += [vk[2] - s_vel[k], vk[2] + s_vel[k]]
             lb_ineq += [-inf, -cfg.max_speed_up_m_s]
             ub_ineq += [cfg.max_speed_down_m_s, inf]
@@ -327,18 +331,12 @@ class MpcFollower:
             ub_ineq += [cfg.max_yaw_rate_rad_s, inf]
             # acceleration: horizontal polygon and vertical box (soft: the stream's current
             # acceleration may sit on the limit)
-            for c in poly:
-                g_ineq.append(c[0] * ak[0] + c[1] * ak[1] - s_acc[k])
-                lb_ineq.append(-inf)
-                ub_ineq.append(cfg.max_accel_xy_m_s2 * poly_scale)
+            within_polygon(ak, cfg.max_accel_xy_m_s2, s_acc[k])
             g_ineq += [ak[2] - s_acc[k], ak[2] + s_acc[k]]
             lb_ineq += [-inf, -cfg.max_accel_z_m_s2]
             ub_ineq += [cfg.max_accel_z_m_s2, inf]
             # jerk: horizontal polygon, vertical and yaw-acceleration boxes (hard; u = 0 meets them)
-            for c in poly:
-                g_ineq.append(c[0] * uk[0] + c[1] * uk[1])
-                lb_ineq.append(-inf)
-                ub_ineq.append(cfg.max_jerk_xy_m_s3 * poly_scale)
+            within_polygon(uk, cfg.max_jerk_xy_m_s3, 0)
             g_ineq += [uk[2], uk[3]]
             lb_ineq += [-cfg.max_jerk_z_m_s3, -cfg.max_yaw_accel_rad_s2]
             ub_ineq += [cfg.max_jerk_z_m_s3, cfg.max_yaw_accel_rad_s2]
@@ -449,8 +447,13 @@ class MpcFollower:
         normals_k = np.stack([-heads_k[:, 1], heads_k[:, 0]], axis=1)
         ref_k = np.column_stack([vip_k[:, 0:2] - target[0] * heads_k + target[2] * normals_k,
                                  vip_k[:, 2] - inp.vip_height_m - target[1]])
-        # The velocity to match is the reference point's (it orbits while the VIP turns), not the VIP's.
-        ref_vel_k = self._reference_velocity(vip_p, vip_v, inp, target, t_k, vel_k) if cfg.match_reference_velocity else vel_k
+        # The velocity to match is the reference point's (it orbits while the VIP turns), not the VIP's:
+        # d/dt (p - d h + l n) = v - d psi' n - l psi' h, with psi' the predicted turn rate while it lasts.
+        ref_vel_k = vel_k.copy()
+        if cfg.match_reference_velocity:
+            turning = np.abs(inp.vip_turn_rate_rad_s * t_k) < cfg.max_predicted_turn_rad
+            rate_k = np.where(turning, inp.vip_turn_rate_rad_s, 0.0)[:, None]
+            ref_vel_k[:, 0:2] -= rate_k * (target[0] * normals_k + target[2] * heads_k)
         if self._z_warm is not None:
             xs_prev, _ = self._unpack(self._z_warm, x0)
             lin_k = xs_prev[1:, 0:3]
@@ -537,21 +540,6 @@ class MpcFollower:
         result._step_s = dt
         self._last_result = result
         return result
-
-    def _reference_velocity(self, vip_p: np.ndarray, vip_v: np.ndarray, inp: MpcProblemInput, target: np.ndarray,
-                            t_k: np.ndarray, vel_k: np.ndarray) -> np.ndarray:
-        """d/dt of the reference point (central difference of the predicted path)."""
-        eps = 0.01
-        out = []
-        for sign in (-1.0, 1.0):
-            p, _v, psi = predict_vip_path(vip_p, vip_v, inp.vip_heading_rad, inp.vip_turn_rate_rad_s, t_k + sign * eps,
-                                          self.config.max_predicted_turn_rad)
-            h = np.stack([np.cos(psi), np.sin(psi)], axis=1)
-            nrm = np.stack([-h[:, 1], h[:, 0]], axis=1)
-            out.append(p[:, 0:2] - target[0] * h + target[2] * nrm)
-        vel = vel_k.copy()
-        vel[:, 0:2] = (out[1] - out[0]) / (2 * eps)
-        return vel
 
     def _exact_rollout(self, x0: np.ndarray, us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Clip the inputs into their hard bounds (OSQP meets them only to its tolerance) and

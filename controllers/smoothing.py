@@ -156,7 +156,7 @@ class _Axis:
         inp.target_position, inp.target_velocity, inp.target_acceleration = list(map(float, p)), list(map(float, v)), list(map(float, a))
         inp.minimum_duration = arrive_in_s
 
-    def count_down(self, elapsed_s: float, period_s: float) -> None:
+    def count_down(self, elapsed_s: float) -> None:
         """Shorten the minimum duration by the time already flown towards this target.
 
         Ruckig re-plans whenever its input changes, and passing the new state to the input
@@ -165,7 +165,7 @@ class _Axis:
         would chase it with bang-bang jerk instead of arriving on time.
         """
         if self.inp.minimum_duration is not None:
-            self.inp.minimum_duration = max(period_s, float(self.inp.minimum_duration) - elapsed_s)
+            self.inp.minimum_duration = max(self.period_s, float(self.inp.minimum_duration) - elapsed_s)
 
     def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         inp = self.inp
@@ -337,7 +337,7 @@ class SetpointSmoother:
         if not self._initialised:
             raise RuntimeError("call reset() before step()")
         if self._counting_down:
-            self._xyz.count_down(self.period_s, self.period_s)
+            self._xyz.count_down(self.period_s)
         self._counting_down = True
         self._xyz.step()
         if self.yaw_gain_1_s > 0.0:

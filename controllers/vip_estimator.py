@@ -22,6 +22,7 @@ not know well (PX4 #17473).  Here:
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,7 +79,7 @@ class VipEstimator:
         self._heading: float | None = None
         self._heading_t: float | None = None
         self._turn_rate = 0.0
-        self._recent: list[tuple[float, np.ndarray]] = []  # last two fixes (t, horizontal position)
+        self._recent: deque[tuple[float, np.ndarray]] = deque(maxlen=3)  # last fixes (t, horizontal position)
         self._noise_var = self.config.position_noise_m**2
         self.rejected_count = 0
         self.fix_count = 0
@@ -131,7 +132,8 @@ class VipEstimator:
             self._t = t_s
             self._last_fix_s = t_s
             self.fix_count += 1
-            self._recent = [(t_s, pos[:2].copy())]
+            self._recent.clear()
+            self._recent.append((t_s, pos[:2].copy()))
             if heading_rad is not None and math.isfinite(heading_rad):
                 self._heading, self._heading_t = float(heading_rad), t_s
             return True
@@ -178,8 +180,6 @@ class VipEstimator:
         w0, w2 are the chord's interpolation weights (1/2 each for even spacing).
         """
         self._recent.append((t_s, pos[:2].copy()))
-        if len(self._recent) > 3:
-            self._recent.pop(0)
         if len(self._recent) < 3:
             return
         (t0, p0), (t1, p1), (t2, p2) = self._recent
