@@ -43,6 +43,10 @@ log = logging.getLogger(__name__)
 # A short default walk on the embedded Aberdeen map: along Schoolhill and Upperkirkgate, one turn.
 DEFAULT_START = (57.147814, -2.102293)
 DEFAULT_DESTINATION = (57.14916, -2.09757)
+#: A danger ahead stops the VIP this long (the drone decides where to go) ...
+DANGER_WAIT_S = 2.0
+#: ... and may stop them again only after they have walked on this long.
+DANGER_REARM_S = 3.0
 
 
 def _perceive(pipeline, scene, along_m: float, vip_ne_m: np.ndarray, drone_ned_m: np.ndarray, yaw_rad: float, time_s: float):
@@ -201,6 +205,7 @@ class GuidedWalk:
         saved = 0
         last_saved_s = -math.inf
         last_reroute_s = -math.inf
+        next_danger_wait_s = -math.inf
         try:
             await vehicle.wait_until_healthy(timeout_s=60.0)
             takeoff_alt = follower.target_height_above_head_m + follower.config.vip.height_m
@@ -278,9 +283,12 @@ class GuidedWalk:
                         for ob in decision.obstacles:
                             if str(getattr(ob.level, "value", ob.level)) == "danger":
                                 self._event(t, "warning", f"{ob.detection.kind} {ob.distance_m:.1f} m ahead")
-                                if ob.ahead_m > 0.0:
-                                    # "Stop": the VIP waits while the drone decides where to go.
-                                    walker.stop_for(2.0)
+                                if ob.ahead_m > 0.0 and t >= next_danger_wait_s:
+                                    # "Stop": the VIP waits while the drone decides where to go, once; then
+                                    # walks on with the decision.  A standing VIP keeps seeing the same
+                                    # obstacle, and waiting on it at every frame never ended (the walk stalled).
+                                    walker.stop_for(DANGER_WAIT_S)
+                                    next_danger_wait_s = t + DANGER_WAIT_S + DANGER_REARM_S
                         notable = decision.reroute or (decision.heading is not None and decision.heading.name != "straight") or any(
                             str(getattr(o.level, "value", o.level)) == "danger" for o in decision.obstacles)
                         if frames_dir is not None and saved < cfg.save_frames and notable and decision.vip_visible and t - last_saved_s > 5.0:
