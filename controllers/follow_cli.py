@@ -70,22 +70,24 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: float = 0.02) -> dict[str, float]:
-    """PX4 Follow-Me's figures from (t, drone p, drone yaw, setpoint a, target p, target heading) samples.
+    """PX4 Follow-Me's figures from (t, drone p, drone yaw, setpoint v, target p, target heading) samples.
 
     Positions come from telemetry (the autopilot's estimate) and the target's
-    filtered fixes; the jerk is that of the commanded setpoints (differentiating
-    an estimated position three times measures the estimator, not the flight).
+    filtered fixes; the jerk is that of the commanded motion, the second
+    difference of the velocity setpoints (differentiating an estimated position
+    three times measures the estimator, not the flight; the acceleration
+    setpoints also carry the drag feed-forward, which is thrust, not motion).
     """
     if len(rows) < 10:
         return {}
     t = np.array([r[0] for r in rows])
     dp = np.array([r[1] for r in rows])
     yaw = np.array([r[2] for r in rows])
-    sa = np.array([r[3] for r in rows])
+    sv = np.array([r[3] for r in rows])
     vp = np.array([r[4] for r in rows])
     head = np.array([r[5] for r in rows])
     # consecutive rows are consecutive 20 ms steps of the setpoint stream (its own clock)
-    jerk = np.linalg.norm(np.diff(sa[:, :2], axis=0), axis=1) / period_s
+    jerk = np.linalg.norm(np.diff(sv[:, :2], n=2, axis=0), axis=1) / period_s**2
     rel = dp[:, :2] - vp[:, :2]
     dist = np.linalg.norm(rel, axis=1)
     height = vp[:, 2] - dp[:, 2]
@@ -182,7 +184,7 @@ async def _follow(args: argparse.Namespace) -> int:
                                       acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2), yaw_rad=sp.yaw_rad)
                     est = follower.estimator.estimate(t)
                     if est is not None and np.all(np.isfinite(kin.position_ned_m)):
-                        rows.append((t, kin.position_ned_m.copy(), kin.yaw_rad, sp.acceleration_ned_m_s2.copy(),
+                        rows.append((t, kin.position_ned_m.copy(), kin.yaw_rad, sp.velocity_ned_m_s.copy(),
                                      est.position_ned_m.copy(), est.heading_rad))
                     if follower.state == VIP_LOST:
                         lost_since = t if lost_since is None else lost_since

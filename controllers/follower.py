@@ -9,11 +9,10 @@ it is due, and always returns one setpoint from the Ruckig stream
 The MPC plans from the *stream's* state (the reference PX4 is tracking), not
 from the measured state: the plan stays continuous, sensor noise never enters
 the setpoints, and PX4's own position loop closes the feedback.  PX4 tracks a
-moving reference with a lag (drag against a slow velocity integrator: 2 m/s
-commanded gives ~1.75 m/s), so the low-passed offset between the vehicle and
-its reference is fed back as a shift of the VIP prediction (an outer integral
-action, time constant ``tracking_offset_time_constant_s``): the stream aims
-where the *vehicle* must be, not where the reference should be.  If the
+moving reference with a lag (air drag against a slow velocity integrator:
+2 m/s commanded gives ~1.75 m/s), so each setpoint's acceleration carries the
+drag at its velocity, with the drag coefficient learnt from the gap between
+the vehicle and the stream (``controllers.drag_compensation``).  If the
 vehicle falls more than ``reanchor_distance_m`` behind its reference (wind,
 a saturated motor) the stream is re-started from the measured state and an
 event is reported.
@@ -38,6 +37,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from controllers.camera import CameraModel
+from controllers.drag_compensation import DragCompensation, DragCompensationConfig
 from controllers.geometry import Band, BandConfig, VipModel, derive_band
 from controllers.mpc import (
     KeepOutCircle,
@@ -76,8 +76,6 @@ class FollowerConfig:
     lost_climb_m: float = 2.0
     approach_done_m: float = 1.0
     reanchor_distance_m: float = 3.0
-    tracking_offset_time_constant_s: float = 1.5
-    max_tracking_offset_m: float = 2.0
     max_speed_xy_m_s: float = 5.0
     max_jerk_xy_m_s3: float = 2.5  # norm the plan stays within; below PX4 Follow-Me's measured 2.8 m/s^3 peak
     # PX4 applies no yaw-acceleration limit in OFFBOARD; MPC_YAWRAUTO_ACC (20 deg/s^2, auto
@@ -87,6 +85,7 @@ class FollowerConfig:
     vip: VipModel = field(default_factory=VipModel)
     band: BandConfig = field(default_factory=BandConfig)
     estimator: VipEstimatorConfig = field(default_factory=VipEstimatorConfig)
+    drag: DragCompensationConfig = field(default_factory=DragCompensationConfig)  # acceleration feed-forward for air drag
     horizon_steps: int = 20
     split_limits_along_plan: bool = False  # see SetpointSmoother(allocate_horizontal_limits=...)
     limit_split_window_s: float = 0.5  # plan time whose needs split the stream's norm limits per axis
@@ -169,7 +168,7 @@ class Follower:
         self._hold_yaw = 0.0
         self.mpc_statuses: dict[str, int] = {}
         self._started = False
-        self.tracking_offset_ned_m = np.zeros(3)
+        self.drag = DragCompensation(cfg.drag)
 
     # --- configuration ----------------------------------------------------------------
     def _choose_target(self) -> tuple[float, float]:
@@ -254,7 +253,6 @@ class Follower:
             self.start(vehicle)
         cfg = self.config
         self._check_reanchor(t_s, vehicle)
-        self._update_tracking_offset(vehicle)
         est = self.estimator.estimate(t_s)
         if self.state in (APPROACH, FOLLOW) and (est is None or est.age_s > cfg.vip_lost_after_s):
             self._set_state(t_s, VIP_LOST, "no VIP fix" if est is None else f"no VIP fix for {est.age_s:.1f} s")
@@ -271,21 +269,13 @@ class Follower:
                 est = self.estimator.estimate(t_s)
                 self._run_mpc(t_s, est)
             self._aim_at_plan(t_s)
+            p, v, _a = self.smoother.state
+            self.drag.learn(self.smoother.period_s, vehicle.position_ned_m, p[:3], v[:3])
         sp = self.smoother.step()
+        # the plan's acceleration plus the drag PX4 would otherwise leave to its slow integrator
+        sp = replace(sp, acceleration_ned_m_s2=self.drag.feed_forward(sp.acceleration_ned_m_s2, sp.velocity_ned_m_s))
         self.last_setpoint = sp
         return sp
-
-    def _update_tracking_offset(self, vehicle: VehicleKinematics) -> None:
-        p, _v, _a = self.smoother.state
-        if not np.all(np.isfinite(vehicle.position_ned_m)):
-            return
-        gap = vehicle.position_ned_m - p[:3]
-        k = min(1.0, self.smoother.period_s / self.config.tracking_offset_time_constant_s)
-        off = self.tracking_offset_ned_m + k * (gap - self.tracking_offset_ned_m)
-        n = float(np.linalg.norm(off))
-        if n > self.config.max_tracking_offset_m:
-            off *= self.config.max_tracking_offset_m / n
-        self.tracking_offset_ned_m = off
 
     def _check_reanchor(self, t_s: float, vehicle: VehicleKinematics) -> None:
         p, _v, _a = self.smoother.state
@@ -296,7 +286,6 @@ class Follower:
             self.smoother.reset(t_s, vehicle.position_ned_m, vehicle.velocity_ned_m_s, np.zeros(3),
                                 vehicle.yaw_rad if math.isfinite(vehicle.yaw_rad) else float(p[3]))
             self.mpc.reset()
-            self.tracking_offset_ned_m = np.zeros(3)
             self._event(t_s, "reanchored", f"vehicle {gap:.1f} m from its reference: stream restarted from the measured state")
 
     def _run_mpc(self, t_s: float, est: VipEstimate) -> None:
@@ -307,8 +296,7 @@ class Follower:
         inp = MpcProblemInput(
             time_s=t_s, position_ned_m=p[:3], velocity_ned_m_s=v[:3], acceleration_ned_m_s2=a[:3],
             yaw_rad=float(p[3]), yaw_rate_rad_s=float(v[3]),
-            # shifted by the vehicle's tracking offset: plan the reference so the vehicle lands on target
-            vip_position_ned_m=est.position_ned_m - self.tracking_offset_ned_m, vip_velocity_ned_m_s=est.velocity_ned_m_s,
+            vip_position_ned_m=est.position_ned_m, vip_velocity_ned_m_s=est.velocity_ned_m_s,
             vip_heading_rad=self._reference_heading(est), vip_height_m=cfg.vip.height_m,
             target_distance_m=self.target_distance_m, target_height_above_head_m=self.target_height_above_head_m,
             band=band, obstacles=self.obstacles,
@@ -329,7 +317,7 @@ class Follower:
                                np.abs(plan.jerks_ned_m_s3[:k]).max(axis=0))
         if self.state == APPROACH:
             ref = self.follow_point(est)
-            if np.linalg.norm(p[:3] + self.tracking_offset_ned_m - ref) < cfg.approach_done_m:
+            if np.linalg.norm(p[:3] - ref) < cfg.approach_done_m:
                 self._set_state(t_s, FOLLOW, "at the follow point")
 
     def _aim_at_plan(self, t_s: float) -> None:

@@ -1,0 +1,85 @@
+"""Drag feed-forward for the setpoint stream, with the drag coefficient learnt in flight.
+
+Why: PX4's offboard position control takes our acceleration as a pure
+feed-forward and leaves the air drag to its velocity loop's integrator
+(MPC_XY_VEL_I_ACC = 0.4 1/s^2), which learns it only slowly.  A multicopter's
+drag is roughly linear in airspeed; PX4 SIH has exactly that, SIH_KDV = 1
+N/(m/s) on a 1 kg airframe, i.e. 1 m/s^2 per m/s (px4-sih-traces/README.md).
+So whenever the velocity changes, for example out of a U-turn, the vehicle
+lags the stream until the integrator catches up.  Measured on the follow-me
+walk without compensation: the vehicle was 1.4 m behind its setpoint at 2 m/s,
+and the distance to the walker reached 7 m.
+
+Sending ``a + c v`` instead of ``a`` cancels that drag.  ``c`` differs from
+airframe to airframe (SIH 1 1/s, real quads about 0.2-0.5 1/s), so it is
+learnt by a normalised gradient law on the tracking gap.  If the vehicle lags
+behind the stream along the stream's velocity, ``c`` was too small; if it
+leads, too large.  In steady flight PX4's integrator closes the gap, so the
+law learns only from manoeuvres, and it is bounded.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["DragCompensation", "DragCompensationConfig"]
+
+
+@dataclass(frozen=True)
+class DragCompensationConfig:
+    """``initial_1_s``: the coefficient before anything is learnt (between the
+    real quads' and SIH's values); ``gain_1_s2``: how fast it adapts (a 1 m
+    lag at 2 m/s moves it by 0.25 1/s per second at 0.5); ``learn`` False
+    keeps it fixed."""
+
+    initial_1_s: float = 0.5
+    gain_1_s2: float = 0.5
+    min_1_s: float = 0.0
+    max_1_s: float = 2.0
+    min_speed_m_s: float = 0.3  # below this the gap says little about drag
+    speed_softening_m_s: float = 0.5
+    learn: bool = True
+
+    def __post_init__(self) -> None:
+        values = (self.initial_1_s, self.gain_1_s2, self.min_1_s, self.max_1_s, self.min_speed_m_s, self.speed_softening_m_s)
+        if not all(math.isfinite(v) and v >= 0 for v in values) or self.min_1_s > self.max_1_s:
+            raise ValueError(f"bad drag compensation config {self!r}")
+        if not self.min_1_s <= self.initial_1_s <= self.max_1_s:
+            raise ValueError("initial_1_s must lie within [min_1_s, max_1_s]")
+
+
+class DragCompensation:
+    """The learnt horizontal drag coefficient and the feed-forward it gives."""
+
+    def __init__(self, config: DragCompensationConfig | None = None) -> None:
+        self.config = config or DragCompensationConfig()
+        self.coefficient_1_s = self.config.initial_1_s
+
+    def learn(self, dt_s: float, vehicle_position_ned_m: np.ndarray, stream_position_ned_m: np.ndarray,
+              stream_velocity_ned_m_s: np.ndarray) -> float:
+        """One step of the gradient law on the horizontal gap vehicle - stream; returns c.
+
+        Non-finite input (a telemetry dropout) is ignored, so c stays finite."""
+        cfg = self.config
+        if not cfg.learn or not (math.isfinite(dt_s) and dt_s > 0):
+            return self.coefficient_1_s
+        gap = np.asarray(vehicle_position_ned_m, float)[:2] - np.asarray(stream_position_ned_m, float)[:2]
+        v = np.asarray(stream_velocity_ned_m_s, float)[:2]
+        if not (np.all(np.isfinite(gap)) and np.all(np.isfinite(v))):
+            return self.coefficient_1_s
+        v2 = float(v @ v)
+        if v2 < cfg.min_speed_m_s**2:
+            return self.coefficient_1_s
+        # lagging (gap against v) -> more compensation
+        step = dt_s * cfg.gain_1_s2 * float(-(gap @ v)) / (v2 + cfg.speed_softening_m_s**2)
+        self.coefficient_1_s = float(np.clip(self.coefficient_1_s + step, cfg.min_1_s, cfg.max_1_s))
+        return self.coefficient_1_s
+
+    def feed_forward(self, acceleration_ned_m_s2: np.ndarray, velocity_ned_m_s: np.ndarray) -> np.ndarray:
+        """The acceleration to send: the planned one plus the drag at the planned velocity (horizontal)."""
+        acc = np.array(acceleration_ned_m_s2, dtype=float)
+        acc[:2] += self.coefficient_1_s * np.asarray(velocity_ned_m_s, float)[:2]
+        return acc

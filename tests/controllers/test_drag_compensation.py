@@ -1,0 +1,65 @@
+"""Drag feed-forward: the coefficient is learnt on PX4's position cascade with drag, and it closes the tracking gap."""
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.drag_compensation import DragCompensation, DragCompensationConfig
+from controllers.smoothing import MotionLimits, SetpointSmoother
+from sitl.simulated_vehicle import SimulatedVehicle, TrajectorySetpoint
+from sitl.vehicle_model import AirframeParams
+
+PERIOD_S = 0.02
+
+
+def _fly_zigzag(drag_n_per_m_s: float, compensate: bool, duration_s: float = 80.0) -> tuple[float, float]:
+    """Jerk-limited legs between corners 8 m apart; returns (learnt coefficient, RMS gap vehicle-stream)."""
+    veh = SimulatedVehicle(seed=0, airframe=AirframeParams(linear_drag_n_per_m_s=drag_n_per_m_s))
+    veh.reset(np.array([0.0, 0.0, -5.0]), in_air=True)
+    smoother = SetpointSmoother(MotionLimits(max_speed_xy_m_s=4.0), PERIOD_S)
+    smoother.reset(0.0, np.array([0.0, 0.0, -5.0]), np.zeros(3), np.zeros(3), 0.0)
+    comp = DragCompensation(DragCompensationConfig(learn=compensate, initial_1_s=0.5 if compensate else 0.0))
+    corners = [np.array([8.0, 0.0, -5.0]), np.array([8.0, 8.0, -5.0]), np.array([0.0, 8.0, -5.0]), np.array([0.0, 0.0, -5.0])]
+    gaps = []
+    for k in range(int(duration_s / PERIOD_S)):
+        t = k * PERIOD_S
+        smoother.set_target(corners[int(t // 5.0) % 4], np.zeros(3), np.zeros(3), 0.0, 0.0)
+        p, v, _a = smoother.state
+        comp.learn(PERIOD_S, veh.state.position_ned_m, p[:3], v[:3])
+        sp = smoother.step()
+        acc = comp.feed_forward(sp.acceleration_ned_m_s2, sp.velocity_ned_m_s)
+        veh.set_setpoint(TrajectorySetpoint(position_ned_m=sp.position_ned_m, velocity_ned_m_s=sp.velocity_ned_m_s,
+                                            acceleration_ned_m_s2=acc, yaw_rad=0.0))
+        veh.step(PERIOD_S)
+        if t > duration_s / 2:
+            gaps.append(np.linalg.norm(veh.state.position_ned_m[:2] - sp.position_ned_m[:2]))
+    return comp.coefficient_1_s, float(np.sqrt(np.mean(np.square(gaps))))
+
+
+@pytest.mark.parametrize("drag", [0.3, 1.0])
+def test_the_coefficient_is_learnt_and_the_gap_closes(drag):
+    learnt, gap = _fly_zigzag(drag, compensate=True)
+    _none, gap_uncompensated = _fly_zigzag(drag, compensate=False)
+    print(f"drag {drag}: learnt {learnt:.2f} 1/s, gap RMS {gap:.2f} m (uncompensated {gap_uncompensated:.2f} m)")
+    assert abs(learnt - drag) < 0.3
+    # SIH's drag: the gap at least halves; a light drag: the gap still shrinks
+    assert gap < (0.5 if drag >= 1.0 else 0.8) * gap_uncompensated
+
+
+def test_bad_telemetry_leaves_the_coefficient_finite_and_bounded():
+    comp = DragCompensation(DragCompensationConfig(initial_1_s=0.5, max_1_s=2.0))
+    assert comp.learn(0.02, np.array([math.nan, 0, 0]), np.zeros(3), np.array([2.0, 0, 0])) == 0.5
+    assert comp.learn(0.02, np.zeros(3), np.zeros(3), np.array([math.inf, 0, 0])) == 0.5
+    for _ in range(10_000):  # a vehicle stuck far behind: the coefficient saturates, never grows without bound
+        comp.learn(0.02, np.array([-50.0, 0, 0]), np.zeros(3), np.array([2.0, 0, 0]))
+    assert comp.coefficient_1_s == 2.0
+    acc = comp.feed_forward(np.zeros(3), np.array([1.0, -1.0, 0.5]))
+    assert np.allclose(acc, [2.0, -2.0, 0.0])  # horizontal only
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError):
+        DragCompensationConfig(initial_1_s=3.0, max_1_s=2.0)
+    with pytest.raises(ValueError):
+        DragCompensationConfig(gain_1_s2=math.nan)
