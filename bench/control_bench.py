@@ -25,7 +25,9 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from controllers.evaluation import (
+    PX4_FOLLOW_ME_1HZ,
     PX4_FOLLOW_ME_10HZ,
+    PX4_FOLLOW_ME_NOISY,
     follow_metrics,
     plot_runs,
     run_closed_loop,
@@ -35,6 +37,11 @@ from controllers.geometry import derive_band, paper_segment, plot_band
 from controllers.mpc import MpcFollower, MpcProblemInput
 from controllers.smoothing import MotionLimits, SetpointSmoother, follower_limits
 from sitl.walker import Walker, px4_followme_walk
+
+
+def _beats(ours: float, px4: float, figure: str) -> bool:
+    """Strictly better than PX4 Follow-Me (a larger minimum distance, a smaller anything else)."""
+    return ours > px4 if figure == "distance_min_m" else ours < px4
 
 
 def _stats(samples_s: list[float], scale: float) -> dict[str, float]:
@@ -142,20 +149,35 @@ def main(argv: list[str] | None = None) -> int:
     legs = px4_followme_walk()
     rows = {}
     logs = []
-    for name, cfg, kind in tqdm([("mpc 5m/5m", FollowerConfig(target_distance_m=5.0, target_height_m=5.0), "mpc"),
-                                 ("pd 5m/5m", FollowerConfig(target_distance_m=5.0, target_height_m=5.0), "pd"),
-                                 ("mpc band target", FollowerConfig(), "mpc")], desc="closed-loop runs", unit="run"):
-        log = run_closed_loop(kind, legs, seed=0, config=cfg)
+    px4 = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
+    # (name, config, controller, fix rate Hz, fix noise m, the PX4 column it is compared with)
+    runs = [("mpc 5m/5m", px4, "mpc", 10.0, 0.0, "px4 follow-me 10 Hz"),
+            ("pd 5m/5m", px4, "pd", 10.0, 0.0, None),
+            ("mpc band target", FollowerConfig(), "mpc", 10.0, 0.0, None),
+            ("mpc 5m/5m 1 Hz", px4, "mpc", 1.0, 0.0, "px4 follow-me 1 Hz"),
+            ("mpc 5m/5m 1 m noise", px4, "mpc", 10.0, 1.0, "px4 10 Hz 1 m noise")]
+    for name, cfg, kind, rate, noise, _ref in tqdm(runs, desc="closed-loop runs", unit="run"):
+        log = run_closed_loop(kind, legs, seed=0, config=cfg, vip_rate_hz=rate, vip_noise_m=noise)
         log.name = name
         rows[name] = follow_metrics(log, legs, config=cfg)
         logs.append(log)
     rows["px4 follow-me 10 Hz"] = PX4_FOLLOW_ME_10HZ
+    rows["px4 follow-me 1 Hz"] = PX4_FOLLOW_ME_1HZ
+    rows["px4 10 Hz 1 m noise"] = PX4_FOLLOW_ME_NOISY
     results["closed_loop"] = rows
     keys = list(PX4_FOLLOW_ME_10HZ) + ["in_band_share", "vip_in_image_share", "min_horizontal_clearance_m"]
     print("\nClosed loop on the PX4 Follow-Me walk (figures after 10 s; PX4 row from px4-facts.md):")
     print(f"{'figure':28s}" + "".join(f"{n:>20s}" for n in rows))
     for k in keys:
         print(f"{k:28s}" + "".join(f"{rows[n].get(k, float('nan')):20.2f}" for n in rows))
+    results["losses_to_px4"] = {}
+    for name, _cfg, _kind, _rate, _noise, ref in runs:
+        if ref is None:
+            continue
+        lost = [k for k in PX4_FOLLOW_ME_10HZ if not _beats(rows[name][k], rows[ref][k], k)]
+        results["losses_to_px4"][name] = lost
+        print(f"{name} vs {ref}: beats PX4 on {len(PX4_FOLLOW_ME_10HZ) - len(lost)} of {len(PX4_FOLLOW_ME_10HZ)} figures"
+              + (f"; not on {', '.join(lost)}" if lost else ""))
     plot_runs(logs[:2], [rows[logs[0].name], rows[logs[1].name]], str(out / "closed_loop.png"),
               "MPC follower vs PD baseline, PX4 Follow-Me walk, 5 m / 5 m")
     cfg = FollowerConfig()
