@@ -127,7 +127,7 @@ class RunLog:
     vip_v: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     vip_heading: np.ndarray = field(default_factory=lambda: np.zeros(0))
     vip_leg: list = field(default_factory=list)
-    setpoint_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    setpoint_a: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # the stream's, without the drag feed-forward
     setpoint_v: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     setpoint_yaw: np.ndarray = field(default_factory=lambda: np.zeros(0))
     states: list = field(default_factory=list)
@@ -203,7 +203,7 @@ def run_closed_loop(
             veh.set_setpoint(TrajectorySetpoint(position_ned_m=sp.position_ned_m, velocity_ned_m_s=sp.velocity_ned_m_s,
                                                 acceleration_ned_m_s2=sp.acceleration_ned_m_s2, yaw_rad=sp.yaw_rad,
                                                 yaw_rate_rad_s=sp.yaw_rate_rad_s))
-            rows["sa"].append(sp.acceleration_ned_m_s2)
+            rows["sa"].append(ctl.smoother.state[2][:3].copy())  # the stream's motion (sent: + drag feed-forward)
             rows["sv"].append(sp.velocity_ned_m_s)
             rows["sy"].append(sp.yaw_rad)
             log.states.append(ctl.state)

@@ -82,7 +82,7 @@ class MpcConfig:
     weight_terminal_velocity: float = 4.0
     weight_terminal_accel: float = 4.0
     weight_terminal_yaw_rate: float = 20.0
-    weight_range: float = 6.0
+    weight_range: float = 3.0  # 6 held the radius in the U-turn's orbit harder, at 0.1 m/s^3 more jerk RMS and 0.3 m more max distance
     weight_velocity_match: float = 0.6
     weight_accel: float = 0.3
     weight_jerk: float = 1.0

@@ -7,6 +7,10 @@ FOLLOW_TARGET).  PX4 Follow-Me passes that noise almost straight into the
 motion (jerk x6 with 1 m noise) and takes its heading from a velocity it does
 not know well (PX4 #17473).  Here:
 
+* the filter's process noise follows the walker: low while the fixes fit
+  constant velocity (a calm estimate from noisy fixes: 1 m of noise gave a
+  speed estimate swinging 0.3-2.6 m/s at 1.3 m/s), high within a few fixes of
+  a stop or turn, detected from the normalised innovations (NIS);
 * the filter's measurement noise, unless the caller gives one, is *measured*:
   the distance of each fix from the chord of its neighbours (for a smooth walk
   that is noise, plus a little curvature); so clean fixes give a filter that
@@ -35,11 +39,16 @@ class VipEstimatorConfig:
     """Noise model and heading behaviour.
 
     ``accel_noise_m_s2``: white-acceleration spectral density of a walker
-    (turns, stops); ``position_noise_m``: the fix std assumed until the fixes
-    have been measured (used when a fix comes without one).
+    while manoeuvring (turns, stops), ``quiet_accel_noise_m_s2`` while the
+    fixes fit constant velocity (the filter moves between them with the
+    low-passed innovation NIS); ``position_noise_m``: the fix std assumed
+    until the fixes have been measured (used when a fix comes without one).
     """
 
-    accel_noise_m_s2: float = 1.5
+    accel_noise_m_s2: float = 1.5  # while manoeuvring (turns, stops, starts)
+    quiet_accel_noise_m_s2: float = 0.3  # walking straight on at a steady pace
+    manoeuvre_nis: float = 4.0  # innovation NIS per axis at which the full manoeuvring noise applies
+    nis_time_constant_s: float = 0.4
     position_noise_m: float = 0.5  # until the fixes themselves say otherwise
     min_position_noise_m: float = 0.05
     max_position_noise_m: float = 5.0
@@ -81,6 +90,7 @@ class VipEstimator:
         self._turn_rate = 0.0
         self._recent: deque[tuple[float, np.ndarray]] = deque(maxlen=3)  # last fixes (t, horizontal position)
         self._noise_var = self.config.position_noise_m**2
+        self._nis = 1.0  # low-passed normalised innovation squared, per axis (1 = the model fits)
         self.rejected_count = 0
         self.fix_count = 0
 
@@ -91,11 +101,20 @@ class VipEstimator:
     def reset(self) -> None:
         self.__init__(self.config)
 
+    @property
+    def manoeuvre_share(self) -> float:
+        """0 while the fixes fit constant velocity, 1 while the walker manoeuvres (from the NIS)."""
+        return float(np.clip((self._nis - 1.0) / (self.config.manoeuvre_nis - 1.0), 0.0, 1.0))
+
+    def _accel_noise(self, manoeuvre_share: float) -> float:
+        cfg = self.config
+        return cfg.quiet_accel_noise_m_s2 + (cfg.accel_noise_m_s2 - cfg.quiet_accel_noise_m_s2) * manoeuvre_share
+
     def _predict(self, t_s: float) -> None:
         dt = t_s - self._t
         if dt <= 0:
             return
-        q = self.config.accel_noise_m_s2**2
+        q = self._accel_noise(self.manoeuvre_share) ** 2
         f = np.eye(6)
         f[0:3, 3:6] = np.eye(3) * dt
         q1 = np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]]) * q
@@ -137,6 +156,7 @@ class VipEstimator:
             if heading_rad is not None and math.isfinite(heading_rad):
                 self._heading, self._heading_t = float(heading_rad), t_s
             return True
+        x_before, p_before, t_before = self._x.copy(), self._p.copy(), self._t
         self._predict(max(t_s, self._t))
         if vel is not None:
             h = np.eye(6)
@@ -149,6 +169,18 @@ class VipEstimator:
         innov = z - h @ self._x
         s = h @ self._p @ h.T + r
         d2 = float(innov @ np.linalg.solve(s, innov))
+        if d2 <= self.config.gate_sigma**2 * len(z):
+            # Manoeuvre detection: fixes that keep missing the constant-velocity prediction raise
+            # the process noise (a stop or a turn is followed within a few fixes), fixes that fit
+            # it lower it (a calm estimate, which matters for noisy fixes); the prediction is
+            # redone with the noise the innovation calls for.
+            nis = float(innov[:2] @ np.linalg.solve(s[:2, :2], innov[:2])) / 2.0
+            k_nis = 1.0 - math.exp(-max(t_s - t_before, 1e-3) / self.config.nis_time_constant_s)
+            self._nis += k_nis * (min(nis, 25.0) - self._nis)
+            self._x, self._p, self._t = x_before, p_before, t_before
+            self._predict(max(t_s, self._t))
+            innov = z - h @ self._x
+            s = h @ self._p @ h.T + r
         if d2 > self.config.gate_sigma**2 * len(z):
             # a wild jump: accept only if nothing was heard for long (target re-acquired)
             if self._last_fix_s is not None and t_s - self._last_fix_s < 3.0:

@@ -184,7 +184,7 @@ def test_timing_jitter_of_a_real_loop_does_not_disturb_the_stream():
         sp = f.step(t_call, VehicleKinematics(t_call, s.position_ned_m, s.velocity_ned_m_s, s.yaw_rad))
         veh.set_setpoint(TrajectorySetpoint(sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2,
                                             sp.yaw_rad, sp.yaw_rate_rad_s))
-        acc.append(sp.acceleration_ned_m_s2[:2])
+        acc.append(f.smoother.state[2][:2].copy())  # the stream's motion (the sent one adds the drag feed-forward)
         veh.step(0.02)
         walker.step(0.02)
         t += 0.02
@@ -211,3 +211,43 @@ def test_the_estimator_measures_the_fix_noise(noise_m):
         assert est.measured_noise_m <= 0.06
     else:
         assert 0.7 < est.measured_noise_m < 1.3
+
+
+def _speed_estimates(config, noise_m: float, seed: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(times, estimated speeds, true speeds) of 10 Hz fixes of a walk that stops at ~30 s."""
+    from controllers.vip_estimator import VipEstimator
+    from sitl.walker import Walker
+
+    rng = np.random.default_rng(seed)
+    est = VipEstimator(config)
+    walker = Walker([Walk(40.0, 1.3), Stop(10.0)], seed=0)
+    t, speeds, truth = [], [], []
+    for i in range(450):
+        noise = np.append(rng.normal(0.0, noise_m, 2), 0.0) if noise_m else 0.0
+        est.add_fix(i * 0.1, walker.state.position_ned_m + noise)
+        t.append(i * 0.1)
+        speeds.append(est.estimate(i * 0.1).speed_m_s)
+        truth.append(float(np.linalg.norm(walker.state.velocity_ned_m_s[:2])))
+        walker.step(0.1)
+    return np.array(t), np.array(speeds), np.array(truth)
+
+
+def test_the_process_noise_calms_noisy_fixes_and_still_sees_a_stop():
+    """Straight on, noisy fixes fit constant velocity, so the filter calms down (lower process
+    noise): the speed estimate swings far less than with the manoeuvring noise throughout. A stop
+    misses the prediction, so the noise rises again and the stop is seen."""
+    from controllers.vip_estimator import VipEstimatorConfig
+
+    adaptive = VipEstimatorConfig()
+    fixed = VipEstimatorConfig(quiet_accel_noise_m_s2=adaptive.accel_noise_m_s2)
+    t, s_adaptive, truth = _speed_estimates(adaptive, 1.0)
+    _t, s_fixed, _truth = _speed_estimates(fixed, 1.0)
+    walking = (t > 10.0) & (truth > 1.25)
+    err_adaptive = float(np.sqrt(np.mean((s_adaptive[walking] - truth[walking]) ** 2)))
+    err_fixed = float(np.sqrt(np.mean((s_fixed[walking] - truth[walking]) ** 2)))
+    print(f"\nspeed error RMS walking with 1 m noise: adaptive {err_adaptive:.2f} m/s, fixed {err_fixed:.2f} m/s")
+    assert err_adaptive < 0.6 * err_fixed
+    # clean fixes: the stop (walker at rest from t_stop) is seen within 1.5 s
+    t, s_clean, truth = _speed_estimates(adaptive, 0.0)
+    t_stop = t[np.flatnonzero((t > 10.0) & (truth < 0.01))[0]]
+    assert np.all(s_clean[t > t_stop + 1.5] < 0.2)
