@@ -8,9 +8,10 @@ motion (jerk x6 with 1 m noise) and takes its heading from a velocity it does
 not know well (PX4 #17473).  Here:
 
 * the filter's process noise follows the walker: low while the fixes fit
-  constant velocity (a calm estimate from noisy fixes: 1 m of noise gave a
-  speed estimate swinging 0.3-2.6 m/s at 1.3 m/s), high within a few fixes of
-  a stop or turn, detected from the normalised innovations (NIS);
+  constant velocity (a calm estimate from noisy fixes: with 1 m of noise and a
+  fixed, high process noise the speed estimate swung 0.3-2.6 m/s at 1.3 m/s),
+  higher while the low-passed normalised innovations (NIS) say the fixes keep
+  missing the prediction (a stop or turn seen through noisy fixes);
 * the filter's measurement noise, unless the caller gives one, is *measured*:
   the distance of each fix from the chord of its neighbours (for a smooth walk
   that is noise, plus a little curvature); so clean fixes give a filter that
@@ -106,15 +107,17 @@ class VipEstimator:
         """0 while the fixes fit constant velocity, 1 while the walker manoeuvres (from the NIS)."""
         return float(np.clip((self._nis - 1.0) / (self.config.manoeuvre_nis - 1.0), 0.0, 1.0))
 
-    def _accel_noise(self, manoeuvre_share: float) -> float:
+    @property
+    def process_accel_noise_m_s2(self) -> float:
+        """The white-acceleration density the next prediction uses (quiet ... manoeuvring)."""
         cfg = self.config
-        return cfg.quiet_accel_noise_m_s2 + (cfg.accel_noise_m_s2 - cfg.quiet_accel_noise_m_s2) * manoeuvre_share
+        return cfg.quiet_accel_noise_m_s2 + (cfg.accel_noise_m_s2 - cfg.quiet_accel_noise_m_s2) * self.manoeuvre_share
 
     def _predict(self, t_s: float) -> None:
         dt = t_s - self._t
         if dt <= 0:
             return
-        q = self._accel_noise(self.manoeuvre_share) ** 2
+        q = self.process_accel_noise_m_s2**2
         f = np.eye(6)
         f[0:3, 3:6] = np.eye(3) * dt
         q1 = np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]]) * q
@@ -171,9 +174,10 @@ class VipEstimator:
         d2 = float(innov @ np.linalg.solve(s, innov))
         if d2 <= self.config.gate_sigma**2 * len(z):
             # Manoeuvre detection: fixes that keep missing the constant-velocity prediction raise
-            # the process noise (a stop or a turn is followed within a few fixes), fixes that fit
-            # it lower it (a calm estimate, which matters for noisy fixes); the prediction is
-            # redone with the noise the innovation calls for.
+            # the process noise, fixes that fit it lower it (a calm estimate from noisy fixes); the
+            # prediction is redone with the noise the innovation calls for.  With clean fixes the
+            # innovations of a walker's turn stay far below the 5 cm noise floor, so the quiet
+            # noise stays, and it already follows a stop within 1.5 s (test).
             nis = float(innov[:2] @ np.linalg.solve(s[:2, :2], innov[:2])) / 2.0
             k_nis = 1.0 - math.exp(-max(t_s - t_before, 1e-3) / self.config.nis_time_constant_s)
             self._nis += k_nis * (min(nis, 25.0) - self._nis)
