@@ -12,10 +12,18 @@ and the distance to the walker reached 7 m.
 
 Sending ``a + c v`` instead of ``a`` cancels that drag.  ``c`` differs from
 airframe to airframe (SIH 1 1/s, real quads about 0.2-0.5 1/s), so it is
-learnt by a normalised gradient law on the tracking gap.  If the vehicle lags
-behind the stream along the stream's velocity, ``c`` was too small; if it
-leads, too large.  In steady flight PX4's integrator closes the gap, so the
-law learns only from manoeuvres, and it is bounded.
+learnt by a normalised gradient law on the tracking gap.  A drag error shows
+while the velocity *changes*: PX4's integrator (time scale MPC_XY_VEL_P_ACC /
+MPC_XY_VEL_I_ACC = 4.5 s) has not caught up yet, so the vehicle lags while
+speeding up and runs on while slowing down.  The regressor is therefore the
+stream's velocity minus its low-passed value (time constant ~ that of the
+integrator).  In steady flight it is zero and nothing is learnt.  A steady
+gap there is not drag: the half-period phase of a held setpoint, or old
+telemetry.  Measured with the plain velocity as regressor: on a 300 s straight
+walk the coefficient drifted from 0.5 down to 0.13, and with 60 ms of
+unaccounted telemetry delay it ran up to the 2.0 bound.  With the high-passed
+regressor it stayed within 0.74-0.92, and it learnt 0.93-0.98 on the PX4 walk
+repeated three times.
 """
 
 from __future__ import annotations
@@ -31,24 +39,27 @@ __all__ = ["DragCompensation", "DragCompensationConfig"]
 @dataclass(frozen=True)
 class DragCompensationConfig:
     """``initial_1_s``: the coefficient before anything is learnt (between the
-    real quads' and SIH's values); ``gain_1_s2``: how fast it adapts (a 1 m
-    lag at 2 m/s moves it by 0.25 1/s per second at 0.5); ``learn`` False
-    keeps it fixed."""
+    real quads' and SIH's values); ``gain_1_s2``: how fast it adapts (a 0.5 m
+    lag during a 1 m/s change of velocity moves it by ~0.24 1/s per second at
+    0.5); ``learn`` False keeps it fixed."""
 
     initial_1_s: float = 0.5
     gain_1_s2: float = 0.5
     min_1_s: float = 0.0
     max_1_s: float = 2.0
-    min_speed_m_s: float = 0.3  # below this the gap says little about drag
-    speed_softening_m_s: float = 0.5
+    regressor_time_constant_s: float = 4.0  # the low-pass whose residue is the velocity change
+    softening_m_s: float = 0.25  # normalisation floor of the velocity change
     learn: bool = True
 
     def __post_init__(self) -> None:
-        values = (self.initial_1_s, self.gain_1_s2, self.min_1_s, self.max_1_s, self.min_speed_m_s, self.speed_softening_m_s)
+        values = (self.initial_1_s, self.gain_1_s2, self.min_1_s, self.max_1_s, self.regressor_time_constant_s,
+                  self.softening_m_s)
         if not all(math.isfinite(v) and v >= 0 for v in values) or self.min_1_s > self.max_1_s:
             raise ValueError(f"bad drag compensation config {self!r}")
         if not self.min_1_s <= self.initial_1_s <= self.max_1_s:
             raise ValueError("initial_1_s must lie within [min_1_s, max_1_s]")
+        if self.regressor_time_constant_s <= 0 or self.softening_m_s <= 0:
+            raise ValueError("regressor_time_constant_s and softening_m_s must be positive")
 
 
 class DragCompensation:
@@ -57,12 +68,15 @@ class DragCompensation:
     def __init__(self, config: DragCompensationConfig | None = None) -> None:
         self.config = config or DragCompensationConfig()
         self.coefficient_1_s = self.config.initial_1_s
+        self._slow_velocity: np.ndarray | None = None  # the stream's horizontal velocity, low-passed
 
     def learn(self, dt_s: float, vehicle_position_ned_m: np.ndarray, stream_position_ned_m: np.ndarray,
               stream_velocity_ned_m_s: np.ndarray) -> float:
         """One step of the gradient law on the horizontal gap vehicle - stream; returns c.
 
-        Non-finite input (a telemetry dropout) is ignored, so c stays finite."""
+        The vehicle's position must be for the same instant as the stream's (the
+        follower extrapolates old telemetry).  Non-finite input (a telemetry
+        dropout) is ignored, so c stays finite."""
         cfg = self.config
         if not cfg.learn or not (math.isfinite(dt_s) and dt_s > 0):
             return self.coefficient_1_s
@@ -70,11 +84,12 @@ class DragCompensation:
         v = np.asarray(stream_velocity_ned_m_s, float)[:2]
         if not (np.all(np.isfinite(gap)) and np.all(np.isfinite(v))):
             return self.coefficient_1_s
-        v2 = float(v @ v)
-        if v2 < cfg.min_speed_m_s**2:
-            return self.coefficient_1_s
-        # lagging (gap against v) -> more compensation
-        step = dt_s * cfg.gain_1_s2 * float(-(gap @ v)) / (v2 + cfg.speed_softening_m_s**2)
+        if self._slow_velocity is None:
+            self._slow_velocity = v.copy()
+        self._slow_velocity += min(1.0, dt_s / cfg.regressor_time_constant_s) * (v - self._slow_velocity)
+        change = v - self._slow_velocity
+        # lagging while speeding up, or running on while slowing down (gap against the change) -> more
+        step = dt_s * cfg.gain_1_s2 * float(-(gap @ change)) / (float(change @ change) + cfg.softening_m_s**2)
         self.coefficient_1_s = float(np.clip(self.coefficient_1_s + step, cfg.min_1_s, cfg.max_1_s))
         return self.coefficient_1_s
 

@@ -178,7 +178,10 @@ async def _follow(args: argparse.Namespace) -> int:
                     t = now - t0
                     feed(receiver.drain())
                     s = vehicle.state()
-                    kin = VehicleKinematics(t, np.array(s.position_ned_m, float), np.array(s.velocity_ned_m_s, float), float(s.yaw_rad))
+                    # stamped when the position arrived (the follower allows for its age)
+                    t_pos = s.position_stamp_s - t0 if math.isfinite(s.position_stamp_s) else t
+                    kin = VehicleKinematics(t_pos, np.array(s.position_ned_m, float), np.array(s.velocity_ned_m_s, float),
+                                            float(s.yaw_rad))
                     sp = follower.step(t, kin)
                     await session.set(position_ned_m=tuple(sp.position_ned_m), velocity_ned_m_s=tuple(sp.velocity_ned_m_s),
                                       acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2), yaw_rad=sp.yaw_rad)
@@ -204,6 +207,8 @@ async def _follow(args: argparse.Namespace) -> int:
                     print(f"  {e.time_s:7.2f} s {e.kind}: {e.message}")
             figures = _figures(rows, follower.target_distance_m, target_h)
             figures["mpc_statuses"] = dict(follower.mpc_statuses)
+            # what the drag feed-forward learnt (1/s; PX4 SIH: 1, real quads ~0.2-0.5)
+            figures["drag_coefficient_1_s"] = round(follower.drag.coefficient_1_s, 3)
             figures["end_reason"] = reason
             print(json.dumps(figures, indent=2))
             if args.report:

@@ -270,7 +270,10 @@ class Follower:
                 self._run_mpc(t_s, est)
             self._aim_at_plan(t_s)
             p, v, _a = self.smoother.state
-            self.drag.learn(self.smoother.period_s, vehicle.position_ned_m, p[:3], v[:3])
+            # telemetry is a few tens of ms old: compare where the vehicle is *now* with the stream
+            # (an old position reads as a lag that grows with speed and would teach too much drag)
+            age_s = min(max(t_s - vehicle.time_s, 0.0), 0.2) if math.isfinite(vehicle.time_s) else 0.0
+            self.drag.learn(self.smoother.period_s, vehicle.position_ned_m + vehicle.velocity_ned_m_s * age_s, p[:3], v[:3])
         sp = self.smoother.step()
         # the plan's acceleration plus the drag PX4 would otherwise leave to its slow integrator
         sp = replace(sp, acceleration_ned_m_s2=self.drag.feed_forward(sp.acceleration_ned_m_s2, sp.velocity_ned_m_s))

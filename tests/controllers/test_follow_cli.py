@@ -107,6 +107,10 @@ def test_follow_flies_the_walk_and_reports_the_px4_figures(tmp_path, capsys):
     assert "Hold: duration reached" in out
     figures = json.loads(report.read_text())
     assert figures["setpoint_jerk_peak_m_s3"] < 2.8  # PX4 Follow-Me: 2.8 m/s^3 at 10 Hz
+    # the mock flies SIH's drag (1 m/s^2 per m/s); its reported position wanders (+-0.15 m, 4 s) while
+    # its controller tracks the truth, which the law partly reads as lag: learnt 1.3-1.6 here, 1.12
+    # with the wander off (real PX4 controls its estimate, so there the gap is the tracking error)
+    assert 0.6 < figures["drag_coefficient_1_s"] < 1.9
     # ground truth from the mock, after the first 10 s of walking
     t0 = sender.walking_since
     rows = [r for r in sender.truth if r[0] - t0 > 10.0]
