@@ -169,22 +169,8 @@ class VipEstimator:
             h = np.hstack([np.eye(3), np.zeros((3, 3))])
             z = pos
             r = np.eye(3) * std**2
-        innov = z - h @ self._x
-        s = h @ self._p @ h.T + r
+        innov, s = z - h @ self._x, h @ self._p @ h.T + r
         d2 = float(innov @ np.linalg.solve(s, innov))
-        if d2 <= self.config.gate_sigma**2 * len(z):
-            # Manoeuvre detection: fixes that keep missing the constant-velocity prediction raise
-            # the process noise, fixes that fit it lower it (a calm estimate from noisy fixes); the
-            # prediction is redone with the noise the innovation calls for.  With clean fixes the
-            # innovations of a walker's turn stay far below the 5 cm noise floor, so the quiet
-            # noise stays, and it already follows a stop within 1.5 s (test).
-            nis = float(innov[:2] @ np.linalg.solve(s[:2, :2], innov[:2])) / 2.0
-            k_nis = 1.0 - math.exp(-max(t_s - t_before, 1e-3) / self.config.nis_time_constant_s)
-            self._nis += k_nis * (min(nis, 25.0) - self._nis)
-            self._x, self._p, self._t = x_before, p_before, t_before
-            self._predict(max(t_s, self._t))
-            innov = z - h @ self._x
-            s = h @ self._p @ h.T + r
         if d2 > self.config.gate_sigma**2 * len(z):
             # a wild jump: accept only if nothing was heard for long (target re-acquired)
             if self._last_fix_s is not None and t_s - self._last_fix_s < 3.0:
@@ -192,6 +178,17 @@ class VipEstimator:
                 return False
             self._t = None
             return self.add_fix(t_s, pos, vel, std, velocity_std_m_s, heading_rad)
+        # Manoeuvre detection: fixes that keep missing the constant-velocity prediction raise
+        # the process noise, fixes that fit it lower it (a calm estimate from noisy fixes); the
+        # prediction is redone with the noise the innovation calls for.  With clean fixes the
+        # innovations of a walker's turn stay far below the 5 cm noise floor, so the quiet
+        # noise stays, and it already follows a stop within 1.5 s (test).
+        nis = float(innov[:2] @ np.linalg.solve(s[:2, :2], innov[:2])) / 2.0
+        k_nis = 1.0 - math.exp(-max(t_s - t_before, 1e-3) / self.config.nis_time_constant_s)
+        self._nis += k_nis * (min(nis, 25.0) - self._nis)
+        self._x, self._p, self._t = x_before, p_before, t_before
+        self._predict(max(t_s, self._t))
+        innov, s = z - h @ self._x, h @ self._p @ h.T + r
         k = self._p @ h.T @ np.linalg.inv(s)
         self._x = self._x + k @ innov
         self._p = (np.eye(6) - k @ h) @ self._p
