@@ -149,20 +149,24 @@ def run_closed_loop(
     drop_fixes: tuple[float, float] | None = None,
     progress: bool = False,
     fix_std_m: float | None = None,
+    autopilot_params: dict[str, float] | None = None,
 ) -> RunLog:
     """Fly one walk in simulated time with ``controller`` = "mpc" or "pd".
 
     The drone starts hovering at ``start_offset_ned_m`` from the VIP (default:
     in front and to the right, so the approach must get around the VIP).
     ``drop_fixes = (t0, t1)`` withholds the VIP fixes in that window (VIP-lost test).
+    ``autopilot_params``: PX4 parameters of the simulated vehicle other than the
+    defaults (the follower takes its limits from them, as ``follow`` does).
     """
+    from sitl.px4_params import ParameterStore
     from sitl.simulated_vehicle import SimulatedVehicle, TrajectorySetpoint
     from sitl.walker import Walker
 
     cfg = config or FollowerConfig()
     rng = np.random.default_rng(seed + 1000)
     walker = Walker(list(legs), seed=seed)
-    veh = SimulatedVehicle(seed=seed)
+    veh = SimulatedVehicle(seed=seed, params=ParameterStore(autopilot_params))
     veh.reset(position_ned_m=np.array(start_offset_ned_m, dtype=float), yaw_rad=math.radians(-135.0), in_air=True)
     dt = 1.0 / cfg.setpoint_rate_hz
     if controller == "mpc":

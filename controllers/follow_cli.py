@@ -6,7 +6,9 @@ the ground, and flies the follower (band target, MPC, Ruckig) through a
 ``flightstack`` offboard session at 50 Hz.  Target lost for ``--lost-timeout-s``
 -> Hold and report; Ctrl-C -> Hold.  At the end it prints the figures PX4
 Follow-Me is judged on (distance, height, behind angle, yaw error, jerk),
-computed from telemetry and the target fixes.
+computed from telemetry and the target fixes.  The setpoint stream stays
+within the autopilot's own limits (MPC_XY_VEL_MAX, MPC_ACC_HOR, MPC_JERK_AUTO
+..., read from it over the parameter protocol).
 
 Why the height is measured from home and not from the target's altitude:
 a phone's GPS altitude wanders by metres, and PX4 Follow-Me's frozen height
@@ -24,10 +26,14 @@ import math
 import signal
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mission.cli import UserError
+
+if TYPE_CHECKING:
+    from controllers.smoothing import MotionLimits
 
 log = logging.getLogger("controllers.follow")
 
@@ -105,6 +111,21 @@ def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: floa
     }
 
 
+async def _autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float]]:
+    """The stream's limits from the autopilot's own parameters (see controllers.autopilot_limits)."""
+    from controllers.autopilot_limits import read_autopilot_limits
+
+    try:
+        limits, values, failures = await read_autopilot_limits(vehicle)
+    except ValueError as exc:
+        raise UserError(f"the autopilot's motion limits are unusable: {exc}", 5) from exc
+    if failures:
+        print(f"could not read {', '.join(f'{n} ({why})' for n, why in failures.items())} from the autopilot: "
+              "using PX4's defaults for them", flush=True)
+    print("autopilot limits: " + ", ".join(f"{n} {v:g}" for n, v in values.items()), flush=True)
+    return limits, values
+
+
 async def _follow(args: argparse.Namespace) -> int:
     from controllers.follow_target import FollowTargetReceiver
     from controllers.follower import (
@@ -113,7 +134,6 @@ async def _follow(args: argparse.Namespace) -> int:
         FollowerConfig,
         VehicleKinematics,
     )
-    from controllers.smoothing import MotionLimits
     from flightstack import FlightstackError, Vehicle
     from mission.geodesy import LocalFrame
 
@@ -137,6 +157,7 @@ async def _follow(args: argparse.Namespace) -> int:
             raise UserError(f"cannot connect to the vehicle at {args.connect}: {exc}", 3) from exc
         try:
             origin = await vehicle.gps_global_origin()
+            limits, limit_params = await _autopilot_limits(vehicle)
             frame = LocalFrame(origin.latitude_deg, origin.longitude_deg, origin.altitude_m)
             # wait for the target before flying anywhere
             print(f"waiting for FOLLOW_TARGET on {args.target} ...", flush=True)
@@ -155,7 +176,7 @@ async def _follow(args: argparse.Namespace) -> int:
             ground_down = vehicle.state().home.position_ned_m[2]
             ground_down = ground_down if math.isfinite(ground_down) else 0.0
             cfg = FollowerConfig(target_distance_m=args.distance_m, target_height_m=args.height_m, follow_angle_deg=args.angle_deg)
-            follower = Follower(cfg, MotionLimits())
+            follower = Follower(cfg, limits)
             target_h = follower.target_height_above_head_m + cfg.vip.height_m
             print(f"following at {follower.target_distance_m:.2f} m, {target_h:.2f} m high, angle {args.angle_deg:g} deg",
                   flush=True)
@@ -209,6 +230,7 @@ async def _follow(args: argparse.Namespace) -> int:
             figures["mpc_statuses"] = dict(follower.mpc_statuses)
             # what the drag feed-forward learnt (1/s; PX4 SIH: 1, real quads ~0.2-0.5)
             figures["drag_coefficient_1_s"] = round(follower.drag.coefficient_1_s, 3)
+            figures["autopilot_limits"] = limit_params
             figures["end_reason"] = reason
             print(json.dumps(figures, indent=2))
             if args.report:

@@ -146,7 +146,7 @@ class Follower:
             max_speed_xy_m_s=0.9 * split * lim.max_speed_xy_m_s, max_speed_up_m_s=0.9 * lim.max_speed_up_m_s,
             max_speed_down_m_s=0.9 * lim.max_speed_down_m_s, max_accel_xy_m_s2=0.9 * split * lim.max_accel_xy_m_s2,
             max_accel_z_m_s2=0.85 * min(lim.max_accel_up_m_s2, lim.max_accel_down_m_s2),
-            max_jerk_xy_m_s3=min(cfg.max_jerk_xy_m_s3, 0.9 * lim.max_jerk_xy_m_s3), max_jerk_z_m_s3=0.9 * lim.max_jerk_z_m_s3,
+            max_jerk_xy_m_s3=min(cfg.max_jerk_xy_m_s3, 0.9 * split * lim.max_jerk_xy_m_s3), max_jerk_z_m_s3=0.9 * lim.max_jerk_z_m_s3,
             max_yaw_rate_rad_s=0.9 * lim.max_yaw_rate_rad_s, max_yaw_accel_rad_s2=0.95 * lim.max_yaw_accel_rad_s2,
             weight_slack_l1=50.0, weight_slack_l2=50.0, osqp_eps=1e-3,
         ))

@@ -41,7 +41,11 @@ from ruckig import (
     RuckigError,
 )
 
-__all__ = ["MotionLimits", "Setpoint", "SetpointSmoother", "follower_limits"]
+__all__ = ["PX4_LIMIT_PARAMETERS", "MotionLimits", "Setpoint", "SetpointSmoother", "follower_limits"]
+
+#: The PX4 parameters :meth:`MotionLimits.from_px4` reads (a client asks the autopilot for these).
+PX4_LIMIT_PARAMETERS = ("MPC_XY_VEL_MAX", "MPC_ACC_HOR", "MPC_JERK_AUTO", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN",
+                        "MPC_ACC_UP_MAX", "MPC_ACC_DOWN_MAX", "MPC_YAWRAUTO_MAX", "MPC_YAWRAUTO_ACC")
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from flightstack.errors import (
     MissionError,
     ModeChangeRejected,
     OffboardSessionEnded,
+    ParameterError,
     SetpointRejected,
 )
 from flightstack.link import LinkEvent, LinkEventKind, check_connection_url
@@ -38,6 +39,7 @@ from flightstack.offboard import (
     OffboardSession,
     StreamStats,
 )
+from flightstack.parameters import ParameterReadout, Parameters
 from flightstack.setpoints import Geofence, Setpoint
 from flightstack.state import (
     FlightMode,
@@ -72,6 +74,9 @@ __all__ = [
     "OffboardConfig",
     "OffboardSession",
     "OffboardSessionEnded",
+    "ParameterError",
+    "ParameterReadout",
+    "Parameters",
     "Setpoint",
     "SetpointRejected",
     "StreamStats",

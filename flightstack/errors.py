@@ -88,3 +88,11 @@ class MissionError(FlightstackError):
 
 class InvalidMission(MissionError):
     """The mission items are malformed (seq gaps, non-finite values, no current item)."""
+
+
+class ParameterError(FlightstackError):
+    """A parameter could not be read or written; ``name`` says which."""
+
+    def __init__(self, message: str, *, name: str, **kwargs) -> None:
+        super().__init__(message, **kwargs)
+        self.name = name

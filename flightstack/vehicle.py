@@ -22,6 +22,7 @@ from typing import Self
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.exceptions import MavsdkError
 
@@ -29,6 +30,7 @@ from flightstack.errors import CommandRejected, HealthTimeout, ModeChangeRejecte
 from flightstack.link import LinkEvent, LinkMonitor, discover_autopilot
 from flightstack.missions import Missions
 from flightstack.offboard import ExitAction, OffboardConfig, OffboardSession
+from flightstack.parameters import Parameters
 from flightstack.setpoints import Geofence, Setpoint
 from flightstack.state import FlightMode, VehicleState
 from flightstack.telemetry import TelemetryCache
@@ -55,7 +57,8 @@ class Vehicle:
 
     Use as ``async with await Vehicle.connect(...) as vehicle:`` or call
     :meth:`close`.  ``vehicle.state()`` is the latest :class:`VehicleState`,
-    ``vehicle.missions`` the mission capability, ``vehicle.offboard()`` an
+    ``vehicle.missions`` the mission capability, ``vehicle.params`` the
+    autopilot's parameters, ``vehicle.offboard()`` an
     offboard session, ``vehicle.link_events()`` link lost/restored events.
     """
 
@@ -66,6 +69,8 @@ class Vehicle:
         self._telemetry = TelemetryAsync(system)
         self._action = ActionAsync(system)
         self._mission_raw = MissionRawAsync(system)
+        self._param = ParamAsync(system)
+        self.params = Parameters(self._param)
         self._cache = TelemetryCache()
         self.link = LinkMonitor(self._cache, link_loss_timeout_s)
         self.missions = Missions(self._mission_raw, self._cache, self._change_mode)
@@ -113,7 +118,7 @@ class Vehicle:
             await session.abort("vehicle closed")  # no stream may outlive the MAVSDK instance
         await self.link.stop()
         await self._cache.stop()
-        for plugin in (self._telemetry, self._action, self._mission_raw):
+        for plugin in (self._telemetry, self._action, self._mission_raw, self._param):
             try:
                 plugin.destroy()
             except Exception:  # destroying twice or after a lost system must not hide the real error

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.autopilot_limits import read_autopilot_limits
 from controllers.camera import CameraModel
 from controllers.follower import FOLLOW, Follower, FollowerConfig, VehicleKinematics
 from mission.cues import RouteTracker, turn_by_turn
@@ -169,7 +170,8 @@ class GuidedWalk:
         cfg = self.config
         camera = CameraModel()
         # A little inside flightstack's default speed fence (5 m/s), so the stream never hits it.
-        follower = Follower(FollowerConfig(camera=camera, max_speed_xy_m_s=4.0))
+        follower_cfg = FollowerConfig(camera=camera, max_speed_xy_m_s=4.0)
+        follower = Follower(follower_cfg)  # until the autopilot's own limits are read (after connecting)
         pipeline = PerceptionPipeline(PipelineConfig(tracker="none"), camera=camera)
         path = self._path_ne(self.route)
         closures_ne = [tuple(self.frame.to_ned(lat, lon)[:2]) for lat, lon in cfg.closures]
@@ -208,6 +210,13 @@ class GuidedWalk:
         next_danger_wait_s = -math.inf
         try:
             await vehicle.wait_until_healthy(timeout_s=60.0)
+            try:
+                limits, _values, failures = await read_autopilot_limits(vehicle)
+            except ValueError as exc:
+                raise GuidedWalkError(f"the autopilot's motion limits are unusable: {exc}") from None
+            follower = Follower(follower_cfg, limits)
+            if failures:
+                self._event(sim_time(), "flight", f"PX4 defaults for unreadable parameters: {', '.join(failures)}")
             takeoff_alt = follower.target_height_above_head_m + follower.config.vip.height_m
             await vehicle.arm()
             self._event(sim_time(), "flight", "armed")

@@ -84,7 +84,8 @@ def test_follow_flies_the_walk_and_reports_the_px4_figures(tmp_path, capsys):
     from sitl.px4_modes import FlightMode as Px4Mode
     from sitl.walker import Stop, Turn, Walk
 
-    ap = MockAutopilot(SitlConfig(instance=INSTANCE)).start()
+    # a speed limit other than PX4's default (12 m/s): the command must read it from the autopilot
+    ap = MockAutopilot(SitlConfig(instance=INSTANCE, params={"MPC_XY_VEL_MAX": 8.0})).start()
     legs = [Walk(12.0, 1.3), Turn(90.0, 45.0, 1.2), Walk(8.0, 1.3), Stop(4.0), Walk(6.0, 1.2),
             Turn(180.0, 60.0, 0.6), Walk(8.0, 1.3)]
     home = SitlConfig().home
@@ -106,6 +107,9 @@ def test_follow_flies_the_walk_and_reports_the_px4_figures(tmp_path, capsys):
     print(out)
     assert "Hold: duration reached" in out
     figures = json.loads(report.read_text())
+    assert figures["autopilot_limits"]["MPC_XY_VEL_MAX"] == 8.0
+    assert figures["autopilot_limits"]["MPC_JERK_AUTO"] == 4.0
+    assert "autopilot limits: MPC_XY_VEL_MAX 8," in out
     assert figures["setpoint_jerk_peak_m_s3"] < 2.8  # PX4 Follow-Me: 2.8 m/s^3 at 10 Hz
     # the mock flies SIH's drag (1 m/s^2 per m/s); its reported position wanders (+-0.15 m, 4 s) while
     # its controller tracks the truth, which the law partly reads as lag: learnt 1.3-1.6 here, 1.12

@@ -24,6 +24,7 @@ from controllers.follower import (
     FollowerConfig,
     VehicleKinematics,
 )
+from controllers.smoothing import MotionLimits
 from sitl.walker import Stop, Turn, Walk, px4_followme_walk
 
 FIGURES = ["distance_rms_m", "distance_min_m", "distance_max_m", "height_rms_m", "behind_angle_rms_deg",
@@ -80,6 +81,25 @@ def test_the_setpoint_stream_respects_the_follower_limits(walk_runs):
     assert np.linalg.norm(jerk[:, :2], axis=1).max() <= lim.max_jerk_xy_m_s3 + 1e-6
     assert np.linalg.norm(mpc.setpoint_a[:, :2], axis=1).max() <= lim.max_accel_xy_m_s2 + 1e-6
     assert np.linalg.norm(mpc.setpoint_v[:, :2], axis=1).max() <= lim.max_speed_xy_m_s + 1e-6
+
+
+def test_a_calmer_airframe_is_flown_within_its_own_limits():
+    """The stream takes its limits from the autopilot's parameters (``follow`` reads them over
+    MAVLink): an airframe tuned calmer than PX4's defaults is never driven harder than it flies,
+    and the plan stays inside the stream's per-axis share, so Ruckig only samples it."""
+    params = {"MPC_JERK_AUTO": 2.0, "MPC_ACC_HOR": 1.5, "MPC_XY_VEL_MAX": 3.0}
+    legs = [Walk(25.0, 1.3), Turn(90.0, 45.0, 1.2), Walk(15.0, 1.3)]
+    cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
+    log = run_closed_loop("mpc", legs, seed=0, config=cfg, autopilot_params=params)
+    per_axis = 1.0 / math.sqrt(2.0)
+    f = Follower(cfg, MotionLimits.from_px4(params))
+    assert f.mpc.config.max_jerk_xy_m_s3 <= per_axis * 2.0 and f.mpc.config.max_accel_xy_m_s2 <= per_axis * 1.5
+    jerk = np.diff(log.setpoint_a, axis=0) / np.diff(log.t)[:, None]
+    assert np.linalg.norm(jerk[:, :2], axis=1).max() <= 2.0 + 1e-6
+    assert np.linalg.norm(log.setpoint_a[:, :2], axis=1).max() <= 1.5 + 1e-6
+    assert np.linalg.norm(log.setpoint_v[:, :2], axis=1).max() <= 3.0 + 1e-6
+    m = follow_metrics(log, legs, config=cfg)
+    assert 3.0 < m["distance_min_m"] and m["distance_max_m"] < 8.0 and m["vip_in_image_share"] >= 0.99
 
 
 def test_approach_keeps_clear_of_the_vip(walk_runs):
@@ -165,7 +185,6 @@ def test_noisy_fixes_do_not_pass_into_the_motion():
 def test_timing_jitter_of_a_real_loop_does_not_disturb_the_stream():
     """A real offboard loop calls step() a few ms early or late; the plan is sampled on the
     stream's own clock, so the stream stays the plan (jerk within the cap) and the drone follows."""
-    from controllers.smoothing import MotionLimits
     from sitl.simulated_vehicle import SimulatedVehicle, TrajectorySetpoint
     from sitl.walker import Walker
 

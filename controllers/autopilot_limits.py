@@ -1,0 +1,25 @@
+"""The setpoint stream's limits, read from the autopilot it streams to.
+
+Why: PX4 flies an airframe within MPC_XY_VEL_MAX, MPC_ACC_HOR, MPC_JERK_AUTO
+and friends, and a user or an airframe file may have set them calmer than
+PX4's defaults.  A follower that assumed the defaults would ask such a
+vehicle for motion it does not fly (PX4 applies no jerk limit of its own in
+OFFBOARD), so every client that streams setpoints (``buddydrone follow``, the
+guided walk) reads them first over the parameter protocol.  A parameter that
+cannot be read keeps PX4's default and is named, so the caller can say so.
+"""
+
+from __future__ import annotations
+
+from controllers.smoothing import PX4_LIMIT_PARAMETERS, MotionLimits
+
+__all__ = ["read_autopilot_limits"]
+
+
+async def read_autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float], dict[str, str]]:
+    """``(limits, values read, failures by name)`` from a connected ``flightstack.Vehicle``.
+
+    Raises ``ValueError`` if the autopilot reports a limit that is not positive and finite.
+    """
+    readout = await vehicle.params.get_floats(PX4_LIMIT_PARAMETERS)
+    return MotionLimits.from_px4(readout.values), dict(readout.values), dict(readout.failures)
