@@ -55,6 +55,7 @@ class VipEstimatorConfig:
     max_position_noise_m: float = 5.0
     noise_estimate_gain: float = 0.1  # EWMA weight of each new chord residual
     min_walking_speed_m_s: float = 0.35
+    walking_speed_sigmas: float = 1.5  # the speed must also exceed this many std of the velocity estimate
     max_heading_rate_rad_s: float = math.radians(90.0)
     heading_time_constant_s: float = 0.3
     heading_time_constant_per_noise_s_m: float = 0.5  # added per metre of measured fix noise
@@ -234,7 +235,10 @@ class VipEstimator:
         cfg = self.config
         v = self._x[3:5]
         speed = float(np.linalg.norm(v))
-        walking = speed >= cfg.min_walking_speed_m_s
+        # noisy fixes give a standing VIP a velocity estimate of several tenths of a m/s in random
+        # directions: the heading follows only a speed the filter is confident of
+        speed_std = math.sqrt(max(0.0, 0.5 * (self._p[3, 3] + self._p[4, 4])))
+        walking = speed >= max(cfg.min_walking_speed_m_s, cfg.walking_speed_sigmas * speed_std)
         if self._heading is None:
             if walking:
                 self._heading = math.atan2(v[1], v[0])

@@ -247,7 +247,10 @@ class GuidedWalk:
                     if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)) and math.isfinite(state.yaw_rad)):
                         await asyncio.sleep(0.01)
                         continue
-                    kin = VehicleKinematics(t, pos, vel, float(state.yaw_rad))
+                    # the position's own time on the simulated clock (it left the autopilot a few
+                    # wall-clock ms ago, which is speedup times as much simulated time)
+                    age_s = time.monotonic() - state.position_stamp_s if math.isfinite(state.position_stamp_s) else 0.0
+                    kin = VehicleKinematics(t - max(0.0, age_s) * cfg.speedup, pos, vel, float(state.yaw_rad))
                     sp = None
                     while next_step <= t:
                         sp = follower.step(next_step, kin)
