@@ -82,8 +82,13 @@ class MpcConfig:
     weight_terminal_velocity: float = 4.0
     weight_terminal_accel: float = 4.0
     weight_terminal_yaw_rate: float = 20.0
-    weight_range: float = 3.0  # 6 held the radius in the U-turn's orbit harder, at 0.1 m/s^3 more jerk RMS and 0.3 m more max distance
-    weight_velocity_match: float = 0.6
+    # Matching the reference's velocity firmly (2.5, was 0.6 before the drag feed-forward) ends a
+    # catch-up without the along-track overshoot that kept the drone 0.5-0.9 m off the follow
+    # point for 3 s after the 90 deg turn (time back 7.3 -> 4.7 s at 10 Hz, 8.2 -> 5.1 s at 1 Hz)
+    # and lowers the jerk; the firmer range weight (5, was 3) holds the radius in the U-turn's
+    # orbit, which the velocity match alone let shrink to 3.6 m.
+    weight_range: float = 5.0
+    weight_velocity_match: float = 2.5
     weight_accel: float = 0.3
     weight_jerk: float = 1.0
     weight_yaw: float = 10.0
