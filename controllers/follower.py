@@ -91,6 +91,11 @@ class FollowerConfig:
     limit_split_window_s: float = 0.5  # plan time whose needs split the stream's norm limits per axis
     mpc_step_s: float | None = None  # MPC discretisation step; None = one MPC period
     predict_turns: bool = True  # constant-turn VIP prediction while the VIP turns (see docs)
+    # Distance kept in reserve against a stop between fixes: this share of (VIP speed x the usual
+    # time between fixes).  A stop is seen one fix late, and the drone closes in at walking speed
+    # meanwhile (1 Hz FOLLOW_TARGET: 3.1 m from a 5 m target; with 0.3 x 1.3 m/s x 1 s = 0.4 m
+    # in reserve 3.5 m).  At 10 Hz it is 4 cm; a standing VIP gets none.
+    fix_gap_reserve_share: float = 0.3
 
     def __post_init__(self) -> None:
         if not (0 < self.mpc_rate_hz <= self.setpoint_rate_hz):
@@ -301,7 +306,7 @@ class Follower:
             yaw_rad=float(p[3]), yaw_rate_rad_s=float(v[3]),
             vip_position_ned_m=est.position_ned_m, vip_velocity_ned_m_s=est.velocity_ned_m_s,
             vip_heading_rad=self._reference_heading(est), vip_height_m=cfg.vip.height_m,
-            target_distance_m=self.target_distance_m, target_height_above_head_m=self.target_height_above_head_m,
+            target_distance_m=self._planned_distance_m(est), target_height_above_head_m=self.target_height_above_head_m,
             band=band, obstacles=self.obstacles,
             vip_turn_rate_rad_s=est.turn_rate_rad_s if cfg.predict_turns else 0.0,
         )
@@ -346,6 +351,11 @@ class Follower:
         self._plan_steps += 1
         pt, vt, at, yt, yrt = plan.state_at(plan.time_s + self._plan_steps * self.smoother.period_s)
         self.smoother.set_target(pt, vt, at, yt, yrt, arrive_in_s=self.smoother.period_s, horizontal_need=self._plan_need)
+
+    def _planned_distance_m(self, est: VipEstimate) -> float:
+        """The target distance plus the reserve for a stop between fixes (FollowerConfig)."""
+        reserve = self.config.fix_gap_reserve_share * est.speed_m_s * self.estimator.fix_interval_s
+        return self.target_distance_m + min(reserve, 1.0)
 
     def _reference_heading(self, est: VipEstimate) -> float:
         """The direction the follow point is placed against (behind = the VIP's heading)."""

@@ -95,6 +95,7 @@ class VipEstimator:
         self._nis = 1.0  # low-passed normalised innovation squared, per axis (1 = the model fits)
         self.rejected_count = 0
         self.fix_count = 0
+        self._fix_interval_s: float | None = None
 
     @property
     def has_fix(self) -> bool:
@@ -193,11 +194,19 @@ class VipEstimator:
         k = self._p @ h.T @ np.linalg.inv(s)
         self._x = self._x + k @ innov
         self._p = (np.eye(6) - k @ h) @ self._p
+        gap_s = t_s - self._last_fix_s if self._last_fix_s is not None else None
+        if gap_s is not None and 0.0 < gap_s < 5.0:
+            self._fix_interval_s = gap_s if self._fix_interval_s is None else self._fix_interval_s + 0.2 * (gap_s - self._fix_interval_s)
         self._last_fix_s = t_s
         self.fix_count += 1
         self._update_noise_estimate(t_s, pos)
         self._update_heading(t_s, heading_rad)
         return True
+
+    @property
+    def fix_interval_s(self) -> float:
+        """The usual time between fixes (a running mean; 0 until two have arrived)."""
+        return self._fix_interval_s or 0.0
 
     @property
     def measured_noise_m(self) -> float:

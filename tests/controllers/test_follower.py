@@ -102,6 +102,22 @@ def test_a_calmer_airframe_is_flown_within_its_own_limits():
     assert 3.0 < m["distance_min_m"] and m["distance_max_m"] < 8.0 and m["vip_in_image_share"] >= 0.99
 
 
+def test_a_stop_between_1_hz_fixes_is_met_with_distance_in_reserve():
+    """At 1 Hz a stop is seen a fix late while the drone comes on at walking speed; the reserve
+    (share x speed x fix interval) keeps it about that much further off (3.3 m instead of 3.0 m
+    here; 3.5 m on the PX4 Follow-Me walk, where PX4 came to 3.4 m)."""
+    legs = [Walk(30.0, 1.4), Stop(6.0), Walk(10.0, 1.2)]
+    mins = {}
+    for share in (0.0, FollowerConfig().fix_gap_reserve_share):
+        cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0, fix_gap_reserve_share=share)
+        log = run_closed_loop("mpc", legs, seed=0, config=cfg, vip_rate_hz=1.0)
+        m = follow_metrics(log, legs, config=cfg)
+        mins[share] = m["distance_min_m"]
+        assert m["distance_max_m"] < 7.0
+    reserve_min, plain_min = mins[FollowerConfig().fix_gap_reserve_share], mins[0.0]
+    assert reserve_min > plain_min + 0.25 and reserve_min > 3.2, mins
+
+
 def test_approach_keeps_clear_of_the_vip(walk_runs):
     mpc, *_ = walk_runs
     assert mpc.states[0] == APPROACH
