@@ -91,10 +91,11 @@ class FollowerConfig:
     limit_split_window_s: float = 0.5  # plan time whose needs split the stream's norm limits per axis
     mpc_step_s: float | None = None  # MPC discretisation step; None = one MPC period
     predict_turns: bool = True  # constant-turn VIP prediction while the VIP turns (see docs)
-    # Distance kept in reserve against a stop between fixes: this share of (VIP speed x the usual
-    # time between fixes).  A stop is seen one fix late, and the drone closes in at walking speed
-    # meanwhile (1 Hz FOLLOW_TARGET: 3.1 m from a 5 m target; with 0.3 x 1.3 m/s x 1 s = 0.4 m
-    # in reserve 3.5 m).  At 10 Hz it is 4 cm; a standing VIP gets none.
+    # Distance kept in reserve against a stop not yet seen: this share of (VIP speed x the time a
+    # stop goes unseen, Follower.stop_detection_delay_s: one fix interval, longer in noisy fixes).
+    # Meanwhile the drone closes in at walking speed (1 Hz FOLLOW_TARGET: 3.1 m from a 5 m target;
+    # with 0.3 x 1.3 m/s x 1 s = 0.4 m in reserve 3.5 m; 1 m of noise at 10 Hz: 2.5 -> 2.8 m).
+    # Clean 10 Hz fixes: 8 cm; a standing VIP gets none.
     fix_gap_reserve_share: float = 0.3
 
     def __post_init__(self) -> None:
@@ -352,9 +353,22 @@ class Follower:
         pt, vt, at, yt, yrt = plan.state_at(plan.time_s + self._plan_steps * self.smoother.period_s)
         self.smoother.set_target(pt, vt, at, yt, yrt, arrive_in_s=self.smoother.period_s, horizontal_need=self._plan_need)
 
+    def stop_detection_delay_s(self, speed_m_s: float) -> float:
+        """How long a stop from ``speed_m_s`` goes unseen: one fix interval, or longer in noise.
+
+        A least-squares slope over T seconds of fixes every dt with noise sigma has a std of
+        sigma sqrt(12 dt / T^3); the speed is told from zero at 2 std after
+        T = (48 dt sigma^2 / speed^2)^(1/3): 0.2 s at 10 Hz with 5 cm of noise (so one 0.1 s
+        interval is not the limit), 1.4 s with 1 m of noise at 1.3 m/s.
+        """
+        dt = self.estimator.fix_interval_s
+        sigma = self.estimator.measured_noise_m
+        speed = max(speed_m_s, 0.3)
+        return max(dt, (48.0 * dt * sigma**2 / speed**2) ** (1.0 / 3.0))
+
     def _planned_distance_m(self, est: VipEstimate) -> float:
-        """The target distance plus the reserve for a stop between fixes (FollowerConfig)."""
-        reserve = self.config.fix_gap_reserve_share * est.speed_m_s * self.estimator.fix_interval_s
+        """The target distance plus the reserve for a stop not yet seen (FollowerConfig)."""
+        reserve = self.config.fix_gap_reserve_share * est.speed_m_s * self.stop_detection_delay_s(est.speed_m_s)
         return self.target_distance_m + min(reserve, 1.0)
 
     def _reference_heading(self, est: VipEstimate) -> float:

@@ -118,6 +118,16 @@ def test_a_stop_between_1_hz_fixes_is_met_with_distance_in_reserve():
     assert reserve_min > plain_min + 0.25 and reserve_min > 3.2, mins
 
 
+@pytest.mark.parametrize(("rate_hz", "noise_m", "low", "high"), [(10.0, 0.0, 0.1, 0.3), (1.0, 0.0, 1.0, 1.2), (10.0, 1.0, 1.0, 2.0)])
+def test_the_time_a_stop_goes_unseen_follows_the_fix_rate_and_noise(rate_hz, noise_m, low, high):
+    rng = np.random.default_rng(3)
+    f = Follower(FollowerConfig(target_distance_m=5.0, target_height_m=5.0))
+    for i in range(int(30 * rate_hz)):
+        t = i / rate_hz
+        f.observe_vip(t, np.array([1.3 * t, 0.0, 0.0]) + np.append(rng.normal(0.0, noise_m, 2), 0.0))
+    assert low <= f.stop_detection_delay_s(1.3) <= high
+
+
 def test_approach_keeps_clear_of_the_vip(walk_runs):
     mpc, *_ = walk_runs
     assert mpc.states[0] == APPROACH
