@@ -113,7 +113,7 @@ def test_follow_flies_the_walk_and_reports_the_px4_figures(tmp_path, capsys):
     assert figures["setpoint_jerk_peak_m_s3"] < 2.8  # PX4 Follow-Me: 2.8 m/s^3 at 10 Hz
     # the mock flies SIH's drag (1 m/s^2 per m/s); its reported position wanders (+-0.15 m, 4 s) while
     # its controller tracks the truth, which the law partly reads as lag: learnt 1.3-1.6 here, 1.12
-    # with the wander off (real PX4 controls its estimate, so there the gap is the tracking error)
+    # with the wander off (the recorded SIH flights wander too: +-0.3 m, truth and estimate together)
     assert 0.6 < figures["drag_coefficient_1_s"] < 1.9
     # ground truth from the mock, after the first 10 s of walking
     t0 = sender.walking_since
