@@ -19,7 +19,9 @@ __all__ = ["read_autopilot_limits"]
 async def read_autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float], dict[str, str]]:
     """``(limits, values read, failures by name)`` from a connected ``flightstack.Vehicle``.
 
+    The values also carry MC_YAW_P, the yaw loop's gain (``FollowerConfig.autopilot_yaw_gain_1_s``).
+
     Raises ``ValueError`` if the autopilot reports a limit that is not positive and finite.
     """
-    readout = await vehicle.params.get_floats(PX4_LIMIT_PARAMETERS)
+    readout = await vehicle.params.get_floats((*PX4_LIMIT_PARAMETERS, "MC_YAW_P"))
     return MotionLimits.from_px4(readout.values), dict(readout.values), dict(readout.failures)

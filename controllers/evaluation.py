@@ -204,9 +204,10 @@ def run_closed_loop(
         kin = VehicleKinematics(t, s.position_ned_m.copy(), s.velocity_ned_m_s.copy(), float(s.yaw_rad))
         if controller == "mpc":
             sp = ctl.step(t, kin)
+            # what ``follow`` can send through MAVSDK's offboard: no yaw rate, the yaw led instead
             veh.set_setpoint(TrajectorySetpoint(position_ned_m=sp.position_ned_m, velocity_ned_m_s=sp.velocity_ned_m_s,
-                                                acceleration_ned_m_s2=sp.acceleration_ned_m_s2, yaw_rad=sp.yaw_rad,
-                                                yaw_rate_rad_s=sp.yaw_rate_rad_s))
+                                                acceleration_ned_m_s2=sp.acceleration_ned_m_s2,
+                                                yaw_rad=ctl.yaw_setpoint_without_rate(sp)))
             rows["sa"].append(ctl.smoother.state[2][:3].copy())  # the stream's motion (sent: + drag feed-forward)
             rows["sv"].append(sp.velocity_ned_m_s)
             rows["sy"].append(sp.yaw_rad)

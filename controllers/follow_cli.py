@@ -175,7 +175,8 @@ async def _follow(args: argparse.Namespace) -> int:
                 await vehicle.takeoff(args.takeoff_altitude_m)
             ground_down = vehicle.state().home.position_ned_m[2]
             ground_down = ground_down if math.isfinite(ground_down) else 0.0
-            cfg = FollowerConfig(target_distance_m=args.distance_m, target_height_m=args.height_m, follow_angle_deg=args.angle_deg)
+            cfg = FollowerConfig(target_distance_m=args.distance_m, target_height_m=args.height_m, follow_angle_deg=args.angle_deg,
+                                 autopilot_yaw_gain_1_s=limit_params.get("MC_YAW_P", 2.8))
             follower = Follower(cfg, limits)
             target_h = follower.target_height_above_head_m + cfg.vip.height_m
             print(f"following at {follower.target_distance_m:.2f} m, {target_h:.2f} m high, angle {args.angle_deg:g} deg",
@@ -205,7 +206,8 @@ async def _follow(args: argparse.Namespace) -> int:
                                             float(s.yaw_rad))
                     sp = follower.step(t, kin)
                     await session.set(position_ned_m=tuple(sp.position_ned_m), velocity_ned_m_s=tuple(sp.velocity_ned_m_s),
-                                      acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2), yaw_rad=sp.yaw_rad)
+                                      acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2),
+                                      yaw_rad=follower.yaw_setpoint_without_rate(sp))
                     est = follower.estimator.estimate(t)
                     if est is not None and np.all(np.isfinite(kin.position_ned_m)):
                         rows.append((t, kin.position_ned_m.copy(), kin.yaw_rad, sp.velocity_ned_m_s.copy(),

@@ -97,6 +97,10 @@ class FollowerConfig:
     # with 0.3 x 1.3 m/s x 1 s = 0.4 m in reserve 3.5 m; 1 m of noise at 10 Hz: 2.5 -> 2.8 m).
     # Clean 10 Hz fixes: 8 cm; a standing VIP gets none.
     fix_gap_reserve_share: float = 0.3
+    # PX4's attitude loop follows a yaw setpoint with gain MC_YAW_P (1/s), so a yaw moving at rate
+    # r is tracked r / MC_YAW_P behind; MAVSDK's offboard setpoints carry no yaw rate, so
+    # yaw_setpoint_without_rate() sends the yaw that far ahead instead (``follow`` reads MC_YAW_P).
+    autopilot_yaw_gain_1_s: float = 2.8
 
     def __post_init__(self) -> None:
         if not (0 < self.mpc_rate_hz <= self.setpoint_rate_hz):
@@ -105,6 +109,8 @@ class FollowerConfig:
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive and finite, got {v!r}")
+        if not (math.isfinite(self.autopilot_yaw_gain_1_s) and self.autopilot_yaw_gain_1_s > 0):
+            raise ValueError(f"autopilot_yaw_gain_1_s must be positive and finite, got {self.autopilot_yaw_gain_1_s!r}")
 
 
 @dataclass(frozen=True)
@@ -352,6 +358,14 @@ class Follower:
         self._plan_steps += 1
         pt, vt, at, yt, yrt = plan.state_at(plan.time_s + self._plan_steps * self.smoother.period_s)
         self.smoother.set_target(pt, vt, at, yt, yrt, arrive_in_s=self.smoother.period_s, horizontal_need=self._plan_need)
+
+    def yaw_setpoint_without_rate(self, setpoint: Setpoint) -> float:
+        """The yaw to send over a link that carries no yaw rate (MAVSDK's offboard setpoints).
+
+        The autopilot's yaw loop (gain MC_YAW_P) trails a yaw that moves at rate r by
+        r / gain; the stream's yaw is sent that far ahead, so the camera turns with the plan
+        (PX4 walk, yaw-only link: yaw error max 19 -> 7 deg)."""
+        return float(setpoint.yaw_rad + setpoint.yaw_rate_rad_s / self.config.autopilot_yaw_gain_1_s)
 
     def stop_detection_delay_s(self, speed_m_s: float) -> float:
         """How long a stop from ``speed_m_s`` goes unseen: one fix interval, or longer in noise.

@@ -24,7 +24,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -170,8 +170,7 @@ class GuidedWalk:
         cfg = self.config
         camera = CameraModel()
         # A little inside flightstack's default speed fence (5 m/s), so the stream never hits it.
-        follower_cfg = FollowerConfig(camera=camera, max_speed_xy_m_s=4.0)
-        follower = Follower(follower_cfg)  # until the autopilot's own limits are read (after connecting)
+        follower_cfg = FollowerConfig(camera=camera, max_speed_xy_m_s=4.0)  # flown once the autopilot's limits are read
         pipeline = PerceptionPipeline(PipelineConfig(tracker="none"), camera=camera)
         path = self._path_ne(self.route)
         closures_ne = [tuple(self.frame.to_ned(lat, lon)[:2]) for lat, lon in cfg.closures]
@@ -211,10 +210,10 @@ class GuidedWalk:
         try:
             await vehicle.wait_until_healthy(timeout_s=60.0)
             try:
-                limits, _values, failures = await read_autopilot_limits(vehicle)
+                limits, values, failures = await read_autopilot_limits(vehicle)
             except ValueError as exc:
                 raise GuidedWalkError(f"the autopilot's motion limits are unusable: {exc}") from None
-            follower = Follower(follower_cfg, limits)
+            follower = Follower(replace(follower_cfg, autopilot_yaw_gain_1_s=values.get("MC_YAW_P", 2.8)), limits)
             if failures:
                 self._event(sim_time(), "flight", f"PX4 defaults for unreadable parameters: {', '.join(failures)}")
             takeoff_alt = follower.target_height_above_head_m + follower.config.vip.height_m
@@ -258,7 +257,8 @@ class GuidedWalk:
                     if sp is not None:
                         try:
                             await session.set(position_ned_m=tuple(sp.position_ned_m), velocity_ned_m_s=tuple(sp.velocity_ned_m_s),
-                                              acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2), yaw_rad=float(sp.yaw_rad))
+                                              acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2),
+                                              yaw_rad=follower.yaw_setpoint_without_rate(sp))
                         except SetpointRejected as exc:  # the previous setpoint keeps flying; say so (once per 5 s)
                             if t - refused_logged_s > 5.0:
                                 refused_logged_s = t

@@ -197,7 +197,7 @@ class PositionController:
         elif self._yaw_hold_rad is None or math.isfinite(setpoint.yaw_rate_rad_s):
             self._yaw_hold_rad = yaw_rad if not math.isfinite(setpoint.yaw_rate_rad_s) else None
         yaw_rate = 0.0
-        if self._yaw_hold_rad is not None and not math.isfinite(setpoint.yaw_rate_rad_s):
+        if self._yaw_hold_rad is not None:  # with a yaw rate too: P on the yaw plus the rate as feed-forward
             # MC_YAW_P scaled by MC_YAW_WEIGHT as PX4's attitude controller does; the 2.5 restores
             # the gain the attitude loop's reduced-yaw quaternion error loses (tuned on the 90° step).
             yaw_rate = g.yaw_p * g.yaw_weight * 2.5 * wrap_pi(self._yaw_hold_rad - yaw_rad)

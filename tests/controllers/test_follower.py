@@ -128,6 +128,21 @@ def test_the_time_a_stop_goes_unseen_follows_the_fix_rate_and_noise(rate_hz, noi
     assert low <= f.stop_detection_delay_s(1.3) <= high
 
 
+def test_the_yaw_is_led_by_the_autopilot_s_yaw_lag_when_no_rate_can_be_sent():
+    """MAVSDK's offboard setpoints carry no yaw rate, and PX4's yaw loop (gain MC_YAW_P) trails a
+    turning yaw by rate / gain; the closed loop sends what ``follow`` sends, and the led yaw keeps
+    the camera on the VIP through the turns (without the lead: the plain plan yaw)."""
+    legs = [Walk(20.0, 1.3), Turn(90.0, 45.0, 1.2), Walk(10.0, 1.3), Turn(180.0, 60.0, 0.6), Walk(10.0, 1.3)]
+    yaw_max = {}
+    for gain in (2.8, 1e9):
+        cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0, autopilot_yaw_gain_1_s=gain)
+        log = run_closed_loop("mpc", legs, seed=0, config=cfg)
+        yaw_max[gain] = follow_metrics(log, legs, config=cfg)["yaw_error_max_deg"]
+    assert yaw_max[2.8] < 0.7 * yaw_max[1e9] and yaw_max[2.8] < 12.0, yaw_max
+    with pytest.raises(ValueError, match="autopilot_yaw_gain"):
+        FollowerConfig(autopilot_yaw_gain_1_s=0.0)
+
+
 def test_approach_keeps_clear_of_the_vip(walk_runs):
     mpc, *_ = walk_runs
     assert mpc.states[0] == APPROACH
