@@ -133,4 +133,5 @@ def test_follow_flies_the_walk_and_reports_the_px4_figures(tmp_path, capsys):
     print("command's own report:", json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in figures.items()}))
     assert dist.min() > 2.5  # never close to the walker (PX4: passes within ~1 m on activation)
     assert truth["height_rms_m"] < 0.8  # PX4 Follow-Me: 0.80-0.89 m
-    assert truth["yaw_error_rms_deg"] < 15.0
+    # the yaw led by PX4's yaw lag (no yaw rate goes through MAVSDK's offboard): PX4 Follow-Me 6.5 / 20 deg
+    assert truth["yaw_error_rms_deg"] < 6.5 and truth["yaw_error_max_deg"] < 20.0
