@@ -19,9 +19,13 @@ __all__ = ["read_autopilot_limits"]
 async def read_autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float], dict[str, str]]:
     """``(limits, values read, failures by name)`` from a connected ``flightstack.Vehicle``.
 
-    The values also carry MC_YAW_P, the yaw loop's gain (``FollowerConfig.autopilot_yaw_gain_1_s``).
+    The values also carry MC_YAW_P, the yaw loop's gain (``FollowerConfig.autopilot_yaw_gain_1_s``;
+    a value that is not positive is listed as a failure, so the caller keeps PX4's 2.8).
 
     Raises ``ValueError`` if the autopilot reports a limit that is not positive and finite.
     """
     readout = await vehicle.params.get_floats((*PX4_LIMIT_PARAMETERS, "MC_YAW_P"))
-    return MotionLimits.from_px4(readout.values), dict(readout.values), dict(readout.failures)
+    values, failures = dict(readout.values), dict(readout.failures)
+    if "MC_YAW_P" in values and not values["MC_YAW_P"] > 0.0:  # a gain the yaw lead cannot divide by
+        failures["MC_YAW_P"] = f"not positive: {values.pop('MC_YAW_P')}"
+    return MotionLimits.from_px4(values), values, failures

@@ -1,0 +1,37 @@
+"""The stream's limits read from the mock autopilot over MAVLink (real UDP, unmodified MAVSDK)."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+
+from controllers.autopilot_limits import read_autopilot_limits
+from flightstack import Vehicle
+from sitl import MockAutopilot, SitlConfig
+
+INSTANCE = 48  # clear of the sitl (0-3, 7, 9, 11), flightstack (20-39) and follow (47) tests
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def test_limits_come_from_the_autopilot_and_a_bad_yaw_gain_is_named():
+    params = {"MPC_JERK_AUTO": 2.0, "MPC_ACC_HOR": 1.5, "MC_YAW_P": -1.0}
+
+    async def read():
+        vehicle = await Vehicle.connect(f"udpin://0.0.0.0:{14540 + INSTANCE}", timeout_s=10.0, wait_healthy=False)
+        try:
+            return await read_autopilot_limits(vehicle)
+        finally:
+            await vehicle.close()
+
+    ap = MockAutopilot(SitlConfig(instance=INSTANCE, speedup=5.0, params=params)).start()
+    try:
+        limits, values, failures = asyncio.run(read())
+    finally:
+        ap.stop()
+    assert limits.max_jerk_xy_m_s3 == pytest.approx(2.0) and limits.max_accel_xy_m_s2 == pytest.approx(1.5)
+    assert limits.max_speed_xy_m_s == pytest.approx(12.0)  # PX4's default, read all the same
+    assert limits.max_yaw_rate_rad_s == pytest.approx(math.radians(60.0))
+    assert "MC_YAW_P" not in values and "not positive" in failures["MC_YAW_P"]
