@@ -8,9 +8,13 @@ answers a PARAM_SET twice); this module adds what callers need on top:
 
 * a name and a value are checked before anything is sent (MAVLink ids are at
   most 16 characters; a NaN or an infinity is never written to an autopilot);
-* every request has a deadline (MAVSDK retries a missing parameter for
-  seconds), and a failure is a :class:`ParameterError` naming the parameter and
-  MAVSDK's reason (``DOES_NOT_EXIST``, ``WRONG_TYPE``, ``TIMEOUT`` ...);
+* every request has a deadline, a little longer than MAVSDK's own (it asks
+  six times, 0.5 s apart, before it reports ``TIMEOUT``: PX4 does not answer
+  for a name it does not have), and a failure is a :class:`ParameterError`
+  naming the parameter and MAVSDK's reason (``TIMEOUT``, ``WRONG_TYPE`` ...);
+* a request that outlives its deadline still runs in MAVSDK's thread:
+  :meth:`Parameters.drain` waits for it, and ``Vehicle.close`` calls it before
+  MAVSDK is destroyed (destroying it under a call in flight hung the process);
 * a write is read back, because an autopilot may clamp or refuse a value and
   still answer;
 * :meth:`Parameters.get_floats` reads a set of parameters and reports which
@@ -58,13 +62,28 @@ def _reason(exc: BaseException) -> str:
 class Parameters:
     """The autopilot's parameters; ``vehicle.params`` on a connected :class:`~flightstack.Vehicle`."""
 
-    def __init__(self, param_plugin, timeout_s: float = 3.0) -> None:
+    def __init__(self, param_plugin, timeout_s: float = 5.0) -> None:
         self._param = param_plugin
         self.timeout_s = timeout_s
+        self._in_flight: set[asyncio.Future] = set()
+
+    async def drain(self, timeout_s: float = 10.0) -> None:
+        """Wait for requests still running in MAVSDK (past their deadline) to end."""
+        pending = [f for f in self._in_flight if not f.done()]
+        if pending:
+            await asyncio.wait(pending, timeout=timeout_s)
+
+    def _finished(self, request: asyncio.Future) -> None:
+        self._in_flight.discard(request)
+        if not request.cancelled():
+            request.exception()  # retrieved: a late failure after the deadline was already reported
 
     async def _call(self, name: str, what: str, call: Awaitable):
+        request = asyncio.ensure_future(call)
+        self._in_flight.add(request)
+        request.add_done_callback(self._finished)
         try:
-            return await asyncio.wait_for(call, self.timeout_s)
+            return await asyncio.wait_for(asyncio.shield(request), self.timeout_s)
         except TimeoutError as exc:
             raise ParameterError(f"{what} {name}: no answer within {self.timeout_s:g} s", name=name) from exc
         except MavsdkError as exc:

@@ -118,6 +118,7 @@ class Vehicle:
             await session.abort("vehicle closed")  # no stream may outlive the MAVSDK instance
         await self.link.stop()
         await self._cache.stop()
+        await self.params.drain()  # a parameter request still in MAVSDK's thread must end first
         for plugin in (self._telemetry, self._action, self._mission_raw, self._param):
             try:
                 plugin.destroy()

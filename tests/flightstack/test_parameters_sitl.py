@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import pytest
 
@@ -55,3 +56,19 @@ async def test_bad_names_values_and_types_are_clear_errors_and_nothing_is_writte
             await vehicle.params.get_float("COM_OBL_RC_ACT")
     finally:
         await vehicle.close()
+
+
+async def test_a_request_past_its_deadline_is_waited_for_before_mavsdk_is_destroyed(sitl):
+    """PX4 does not answer for a name it lacks; MAVSDK gives up after 3 s.  A shorter deadline
+    reports at once, and close() waits for MAVSDK's call (destroying MAVSDK under it hung)."""
+    _ap, instance = sitl(speedup=5.0)
+    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0, wait_healthy=False)
+    vehicle.params.timeout_s = 0.5
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(ParameterError, match=r"no answer within 0\.5 s"):
+            await vehicle.params.get_float("NO_SUCH_PARAM")
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        await vehicle.close()
+    assert time.monotonic() - t0 < 8.0
