@@ -11,9 +11,12 @@ cannot be read keeps PX4's default and is named, so the caller can say so.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
+from controllers.follower import FollowerConfig
 from controllers.smoothing import PX4_LIMIT_PARAMETERS, MotionLimits
 
-__all__ = ["read_autopilot_limits"]
+__all__ = ["read_autopilot_limits", "with_autopilot_yaw_gain"]
 
 
 async def read_autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float], dict[str, str]]:
@@ -29,3 +32,9 @@ async def read_autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float]
     if "MC_YAW_P" in values and not values["MC_YAW_P"] > 0.0:  # a gain the yaw lead cannot divide by
         failures["MC_YAW_P"] = f"not positive: {values.pop('MC_YAW_P')}"
     return MotionLimits.from_px4(values), values, failures
+
+
+def with_autopilot_yaw_gain(config: FollowerConfig, values: dict[str, float]) -> FollowerConfig:
+    """``config`` with the yaw-loop gain the autopilot reported (MC_YAW_P), if it reported one."""
+    gain = values.get("MC_YAW_P")
+    return config if gain is None else replace(config, autopilot_yaw_gain_1_s=gain)

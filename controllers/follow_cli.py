@@ -127,6 +127,7 @@ async def _autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float]]:
 
 
 async def _follow(args: argparse.Namespace) -> int:
+    from controllers.autopilot_limits import with_autopilot_yaw_gain
     from controllers.follow_target import FollowTargetReceiver
     from controllers.follower import (
         VIP_LOST,
@@ -175,8 +176,8 @@ async def _follow(args: argparse.Namespace) -> int:
                 await vehicle.takeoff(args.takeoff_altitude_m)
             ground_down = vehicle.state().home.position_ned_m[2]
             ground_down = ground_down if math.isfinite(ground_down) else 0.0
-            cfg = FollowerConfig(target_distance_m=args.distance_m, target_height_m=args.height_m, follow_angle_deg=args.angle_deg,
-                                 autopilot_yaw_gain_1_s=limit_params.get("MC_YAW_P", 2.8))
+            cfg = with_autopilot_yaw_gain(FollowerConfig(target_distance_m=args.distance_m, target_height_m=args.height_m,
+                                                         follow_angle_deg=args.angle_deg), limit_params)
             follower = Follower(cfg, limits)
             target_h = follower.target_height_above_head_m + cfg.vip.height_m
             print(f"following at {follower.target_distance_m:.2f} m, {target_h:.2f} m high, angle {args.angle_deg:g} deg",

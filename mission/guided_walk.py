@@ -24,12 +24,12 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from controllers.autopilot_limits import read_autopilot_limits
+from controllers.autopilot_limits import read_autopilot_limits, with_autopilot_yaw_gain
 from controllers.camera import CameraModel
 from controllers.follower import FOLLOW, Follower, FollowerConfig, VehicleKinematics
 from mission.cues import RouteTracker, turn_by_turn
@@ -213,7 +213,7 @@ class GuidedWalk:
                 limits, values, failures = await read_autopilot_limits(vehicle)
             except ValueError as exc:
                 raise GuidedWalkError(f"the autopilot's motion limits are unusable: {exc}") from None
-            follower = Follower(replace(follower_cfg, autopilot_yaw_gain_1_s=values.get("MC_YAW_P", 2.8)), limits)
+            follower = Follower(with_autopilot_yaw_gain(follower_cfg, values), limits)
             if failures:
                 self._event(sim_time(), "flight", f"PX4 defaults for unreadable parameters: {', '.join(failures)}")
             takeoff_alt = follower.target_height_above_head_m + follower.config.vip.height_m

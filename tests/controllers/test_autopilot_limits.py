@@ -7,7 +7,8 @@ import math
 
 import pytest
 
-from controllers.autopilot_limits import read_autopilot_limits
+from controllers.autopilot_limits import read_autopilot_limits, with_autopilot_yaw_gain
+from controllers.follower import FollowerConfig
 from flightstack import Vehicle
 from sitl import MockAutopilot, SitlConfig
 
@@ -35,3 +36,5 @@ def test_limits_come_from_the_autopilot_and_a_bad_yaw_gain_is_named():
     assert limits.max_speed_xy_m_s == pytest.approx(12.0)  # PX4's default, read all the same
     assert limits.max_yaw_rate_rad_s == pytest.approx(math.radians(60.0))
     assert "MC_YAW_P" not in values and "not positive" in failures["MC_YAW_P"]
+    assert with_autopilot_yaw_gain(FollowerConfig(), values).autopilot_yaw_gain_1_s == FollowerConfig().autopilot_yaw_gain_1_s
+    assert with_autopilot_yaw_gain(FollowerConfig(), {"MC_YAW_P": 3.5}).autopilot_yaw_gain_1_s == 3.5
