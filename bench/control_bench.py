@@ -150,14 +150,22 @@ def main(argv: list[str] | None = None) -> int:
     rows = {}
     logs = []
     px4 = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
-    # (name, config, controller, fix rate Hz, fix noise m, the PX4 column it is compared with)
-    runs = [("mpc 5m/5m", px4, "mpc", 10.0, 0.0, "px4 follow-me 10 Hz"),
-            ("pd 5m/5m", px4, "pd", 10.0, 0.0, None),
-            ("mpc band target", FollowerConfig(), "mpc", 10.0, 0.0, None),
-            ("mpc 5m/5m 1 Hz", px4, "mpc", 1.0, 0.0, "px4 follow-me 1 Hz"),
-            ("mpc 5m/5m 1 m noise", px4, "mpc", 10.0, 1.0, "px4 10 Hz 1 m noise")]
-    for name, cfg, kind, rate, noise, _ref in tqdm(runs, desc="closed-loop runs", unit="run"):
-        log = run_closed_loop(kind, legs, seed=0, config=cfg, vip_rate_hz=rate, vip_noise_m=noise)
+    # (name, config, controller, fix rate Hz, fix noise m, fix velocity noise m/s or None for
+    # positions only, the PX4 column it is compared with).  The "+vel" runs send each fix with
+    # the walker's velocity, as FOLLOW_TARGET does with its velocity bit set (MAVSDK's
+    # follow_me, QGroundControl): 5 cm/s from a tracker, 0.3 m/s with the 1 m of position noise
+    # of a phone, whose GNSS Doppler speed is good to a few tenths of a m/s.
+    runs = [("mpc 5m/5m", px4, "mpc", 10.0, 0.0, None, "px4 follow-me 10 Hz"),
+            ("pd 5m/5m", px4, "pd", 10.0, 0.0, None, None),
+            ("mpc band target", FollowerConfig(), "mpc", 10.0, 0.0, None, None),
+            ("mpc 5m/5m 1 Hz", px4, "mpc", 1.0, 0.0, None, "px4 follow-me 1 Hz"),
+            ("mpc 5m/5m 1 m noise", px4, "mpc", 10.0, 1.0, None, "px4 10 Hz 1 m noise"),
+            ("mpc +vel 10 Hz", px4, "mpc", 10.0, 0.0, 0.05, "px4 follow-me 10 Hz"),
+            ("mpc +vel 1 Hz", px4, "mpc", 1.0, 0.0, 0.05, "px4 follow-me 1 Hz"),
+            ("mpc +vel 1 m noise", px4, "mpc", 10.0, 1.0, 0.3, "px4 10 Hz 1 m noise")]
+    for name, cfg, kind, rate, noise, vel_noise, _ref in tqdm(runs, desc="closed-loop runs", unit="run"):
+        log = run_closed_loop(kind, legs, seed=0, config=cfg, vip_rate_hz=rate, vip_noise_m=noise,
+                              fix_velocity_noise_m_s=vel_noise)
         log.name = name
         rows[name] = follow_metrics(log, legs, config=cfg)
         logs.append(log)
@@ -167,11 +175,11 @@ def main(argv: list[str] | None = None) -> int:
     results["closed_loop"] = rows
     keys = list(PX4_FOLLOW_ME_10HZ) + ["in_band_share", "vip_in_image_share", "min_horizontal_clearance_m"]
     print("\nClosed loop on the PX4 Follow-Me walk (figures after 10 s; PX4 row from px4-facts.md):")
-    print(f"{'figure':28s}" + "".join(f"{n:>20s}" for n in rows))
+    print(f"{'figure':28s}" + "".join(f"{n:>21s}" for n in rows))
     for k in keys:
-        print(f"{k:28s}" + "".join(f"{rows[n].get(k, float('nan')):20.2f}" for n in rows))
+        print(f"{k:28s}" + "".join(f"{rows[n].get(k, float('nan')):21.2f}" for n in rows))
     results["losses_to_px4"] = {}
-    for name, _cfg, _kind, _rate, _noise, ref in runs:
+    for name, _cfg, _kind, _rate, _noise, _vel_noise, ref in runs:
         if ref is None:
             continue
         lost = [k for k in PX4_FOLLOW_ME_10HZ if not _beats(rows[name][k], rows[ref][k], k)]

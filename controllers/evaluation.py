@@ -150,6 +150,7 @@ def run_closed_loop(
     progress: bool = False,
     fix_std_m: float | None = None,
     autopilot_params: dict[str, float] | None = None,
+    fix_velocity_noise_m_s: float | None = None,
 ) -> RunLog:
     """Fly one walk in simulated time with ``controller`` = "mpc" or "pd".
 
@@ -158,6 +159,9 @@ def run_closed_loop(
     ``drop_fixes = (t0, t1)`` withholds the VIP fixes in that window (VIP-lost test).
     ``autopilot_params``: PX4 parameters of the simulated vehicle other than the
     defaults (the follower takes its limits from them, as ``follow`` does).
+    ``fix_velocity_noise_m_s``: None sends positions only; a value sends each fix with
+    the walker's velocity plus that much noise (std, horizontal), as FOLLOW_TARGET does
+    with its velocity bit set (MAVSDK's follow_me, QGroundControl from a phone).
     """
     from sitl.px4_params import ParameterStore
     from sitl.simulated_vehicle import SimulatedVehicle, TrajectorySetpoint
@@ -199,7 +203,10 @@ def run_closed_loop(
             withheld = drop_fixes is not None and drop_fixes[0] <= t < drop_fixes[1]
             if not withheld:
                 fix = ws.position_ned_m + (rng.normal(0.0, vip_noise_m, 3) * np.array([1, 1, 0]) if vip_noise_m > 0 else 0.0)
-                ctl.observe_vip(t, fix, None, fix_std_m)
+                vel = None
+                if fix_velocity_noise_m_s is not None:
+                    vel = ws.velocity_ned_m_s + rng.normal(0.0, fix_velocity_noise_m_s, 3) * np.array([1, 1, 0])
+                ctl.observe_vip(t, fix, vel, fix_std_m)
         s = veh.state
         kin = VehicleKinematics(t, s.position_ned_m.copy(), s.velocity_ned_m_s.copy(), float(s.yaw_rad))
         if controller == "mpc":

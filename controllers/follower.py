@@ -376,8 +376,12 @@ class Follower:
         interval is not the limit), 1.4 s with 1 m of noise at 1.3 m/s.
         """
         dt = self.estimator.fix_interval_s
-        sigma = self.estimator.measured_noise_m
         speed = max(speed_m_s, 0.3)
+        if self.estimator.fixes_carry_velocity:
+            # each fix measures the speed itself: n fixes average its noise down to 2 std < speed
+            sigma_v = self.estimator.config.velocity_noise_m_s
+            return dt * max(1.0, (2.0 * sigma_v / speed) ** 2)
+        sigma = self.estimator.measured_noise_m
         return max(dt, (48.0 * dt * sigma**2 / speed**2) ** (1.0 / 3.0))
 
     def _planned_distance_m(self, est: VipEstimate) -> float:

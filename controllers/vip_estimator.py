@@ -51,6 +51,7 @@ class VipEstimatorConfig:
     manoeuvre_nis: float = 4.0  # innovation NIS per axis at which the full manoeuvring noise applies
     nis_time_constant_s: float = 0.4
     position_noise_m: float = 0.5  # until the fixes themselves say otherwise
+    velocity_noise_m_s: float = 0.5  # std of a fix's velocity when it carries one (FOLLOW_TARGET's vel)
     min_position_noise_m: float = 0.05
     max_position_noise_m: float = 5.0
     noise_estimate_gain: float = 0.1  # EWMA weight of each new chord residual
@@ -96,6 +97,7 @@ class VipEstimator:
         self.rejected_count = 0
         self.fix_count = 0
         self._fix_interval_s: float | None = None
+        self._last_fix_had_velocity = False
 
     @property
     def has_fix(self) -> bool:
@@ -131,7 +133,7 @@ class VipEstimator:
         self._t = t_s
 
     def add_fix(self, t_s: float, position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray | None = None,
-                position_std_m: float | None = None, velocity_std_m_s: float = 0.5,
+                position_std_m: float | None = None, velocity_std_m_s: float | None = None,
                 heading_rad: float | None = None) -> bool:
         """Fuse one position fix (optionally with a velocity and heading); False if rejected.
 
@@ -150,6 +152,9 @@ class VipEstimator:
         vel = None if velocity_ned_m_s is None else np.asarray(velocity_ned_m_s, dtype=float).reshape(3)
         if vel is not None and not np.all(np.isfinite(vel)):
             vel = None
+        if velocity_std_m_s is None or not (math.isfinite(velocity_std_m_s) and velocity_std_m_s > 0):
+            velocity_std_m_s = self.config.velocity_noise_m_s
+        self._last_fix_had_velocity = vel is not None
         if self._t is None:
             self._x = np.concatenate([pos, vel if vel is not None else np.zeros(3)])
             self._p = np.diag([std**2] * 3 + [(velocity_std_m_s if vel is not None else 1.5) ** 2] * 3)
@@ -207,6 +212,11 @@ class VipEstimator:
     def fix_interval_s(self) -> float:
         """The usual time between fixes (a running mean; 0 until two have arrived)."""
         return self._fix_interval_s or 0.0
+
+    @property
+    def fixes_carry_velocity(self) -> bool:
+        """Whether the latest fix came with a velocity (then a stop shows in the next fix)."""
+        return self._last_fix_had_velocity
 
     @property
     def measured_noise_m(self) -> float:

@@ -118,14 +118,36 @@ def test_a_stop_between_1_hz_fixes_is_met_with_distance_in_reserve():
     assert reserve_min > plain_min + 0.25 and reserve_min > 3.2, mins
 
 
-@pytest.mark.parametrize(("rate_hz", "noise_m", "low", "high"), [(10.0, 0.0, 0.1, 0.3), (1.0, 0.0, 1.0, 1.2), (10.0, 1.0, 1.0, 2.0)])
-def test_the_time_a_stop_goes_unseen_follows_the_fix_rate_and_noise(rate_hz, noise_m, low, high):
+@pytest.mark.parametrize(("rate_hz", "noise_m", "with_velocity", "low", "high"),
+                         [(10.0, 0.0, False, 0.1, 0.3), (1.0, 0.0, False, 1.0, 1.2), (10.0, 1.0, False, 1.0, 2.0),
+                          (10.0, 1.0, True, 0.09, 0.15)])
+def test_the_time_a_stop_goes_unseen_follows_the_fix_rate_and_noise(rate_hz, noise_m, with_velocity, low, high):
+    """Positions alone need a window of fixes to tell a stop from noise; a fix that carries the
+    velocity (FOLLOW_TARGET's velocity bit) shows it in the next fix, however noisy the position."""
     rng = np.random.default_rng(3)
     f = Follower(FollowerConfig(target_distance_m=5.0, target_height_m=5.0))
     for i in range(int(30 * rate_hz)):
         t = i / rate_hz
-        f.observe_vip(t, np.array([1.3 * t, 0.0, 0.0]) + np.append(rng.normal(0.0, noise_m, 2), 0.0))
+        vel = np.array([1.3, 0.0, 0.0]) + np.append(rng.normal(0.0, 0.3, 2), 0.0) if with_velocity else None
+        f.observe_vip(t, np.array([1.3 * t, 0.0, 0.0]) + np.append(rng.normal(0.0, noise_m, 2), 0.0), vel)
     assert low <= f.stop_detection_delay_s(1.3) <= high
+
+
+def test_fixes_that_carry_the_velocity_keep_the_distance_in_noisy_fixes():
+    """1 m of position noise (a phone): with the velocity in each fix (0.3 m/s of noise, a phone's
+    Doppler speed) the estimate follows a stop and a restart far sooner than from positions alone,
+    and the drone keeps its distance better than PX4 Follow-Me did with the same noise."""
+    legs = [Walk(30.0, 1.3), Stop(6.0), Walk(15.0, 1.2)]
+    cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
+    figures = {}
+    for name, vel_noise in (("positions", None), ("positions + velocity", 0.3)):
+        log = run_closed_loop("mpc", legs, seed=0, vip_rate_hz=10.0, vip_noise_m=1.0, config=cfg, fix_velocity_noise_m_s=vel_noise)
+        figures[name] = follow_metrics(log, legs, config=cfg)
+    print("\n1 m noise, 10 Hz:", json.dumps({n: {k: round(m[k], 2) for k in FIGURES[:3]} for n, m in figures.items()}))
+    with_vel, plain = figures["positions + velocity"], figures["positions"]
+    assert with_vel["distance_rms_m"] < 0.8 * plain["distance_rms_m"]
+    assert with_vel["distance_rms_m"] < PX4_FOLLOW_ME_NOISY["distance_rms_m"]
+    assert with_vel["distance_max_m"] < PX4_FOLLOW_ME_NOISY["distance_max_m"]
 
 
 def test_the_yaw_is_led_by_the_autopilot_s_yaw_lag_when_no_rate_can_be_sent():
