@@ -91,6 +91,7 @@ class FollowerConfig:
     limit_split_window_s: float = 0.5  # plan time whose needs split the stream's norm limits per axis
     mpc_step_s: float | None = None  # MPC discretisation step; None = one MPC period
     predict_turns: bool = True  # constant-turn VIP prediction while the VIP turns (see docs)
+    predict_speed_changes: bool = True  # carry the VIP's slowing / speeding up on for MpcConfig.max_predicted_speed_change_s
     # Distance kept in reserve against a stop not yet seen: this share of (VIP speed x the time a
     # stop goes unseen, Follower.stop_detection_delay_s: one fix interval, longer in noisy fixes).
     # Meanwhile the drone closes in at walking speed (1 Hz FOLLOW_TARGET: 3.1 m from a 5 m target;
@@ -316,6 +317,7 @@ class Follower:
             target_distance_m=self._planned_distance_m(est), target_height_above_head_m=self.target_height_above_head_m,
             band=band, obstacles=self.obstacles,
             vip_turn_rate_rad_s=est.turn_rate_rad_s if cfg.predict_turns else 0.0,
+            vip_speed_change_m_s2=est.speed_change_m_s2 if cfg.predict_speed_changes else 0.0,
         )
         plan = self.mpc.solve(inp)
         self.last_plan = plan

@@ -102,6 +102,9 @@ class MpcConfig:
     osqp_eps: float = 1e-4
     fallback_plan_max_age_s: float = 0.5
     max_predicted_turn_rad: float = math.radians(45.0)  # a walker finishes turns; more overshoots their end
+    # the VIP's speed change is carried on this long (a stop seen coming: clean 10 Hz fixes, minimum
+    # distance 3.79 -> 3.91 m, distance RMS 0.37 -> 0.30 m on the PX4 walk; 0 switches it off)
+    max_predicted_speed_change_s: float = 0.5
     match_reference_velocity: bool = True  # velocity cost against the reference point's velocity (False: the VIP's)
 
     @property
@@ -135,6 +138,7 @@ class MpcProblemInput:
     obstacles: list[KeepOutCircle] = field(default_factory=list)
     lateral_offset_m: float = 0.0
     vip_turn_rate_rad_s: float = 0.0  # > 0: turning right; the prediction follows an arc
+    vip_speed_change_m_s2: float = 0.0  # the VIP slowing (< 0) or speeding up along its velocity
 
 
 @dataclass
@@ -185,7 +189,8 @@ class MpcResult:
 
 
 def predict_vip_path(position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray, heading_rad: float, turn_rate_rad_s: float,
-                     times_s: np.ndarray, max_turn_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     times_s: np.ndarray, max_turn_rad: float, speed_change_m_s2: float = 0.0,
+                     max_speed_change_s: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """VIP positions, velocities and reference headings at ``times_s`` ahead.
 
     Constant velocity when ``turn_rate_rad_s`` is 0; otherwise a constant-turn
@@ -196,7 +201,14 @@ def predict_vip_path(position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray, h
     turn = np.clip(turn_rate_rad_s * t, -max_turn_rad, max_turn_rad)
     c, s_ = np.cos(turn), np.sin(turn)
     v = np.asarray(velocity_ned_m_s, dtype=float)
-    vel = np.stack([c * v[0] - s_ * v[1], s_ * v[0] + c * v[1], np.full_like(t, v[2])], axis=1)
+    speed = float(np.linalg.norm(v[:2]))
+    if speed > 1e-3 and speed_change_m_s2 != 0.0 and max_speed_change_s > 0:
+        # a walker slowing to a stop or getting back up to pace, for at most max_speed_change_s
+        # (and never backwards); the velocity's direction is kept
+        scale = np.maximum(0.0, speed + speed_change_m_s2 * np.minimum(t, max_speed_change_s)) / speed
+    else:
+        scale = np.ones_like(t)
+    vel = scale[:, None] * np.stack([c * v[0] - s_ * v[1], s_ * v[0] + c * v[1], np.full_like(t, v[2])], axis=1)
     dt = np.diff(np.concatenate([[0.0], t]))
     # trapezoidal integration of the rotating velocity (exact for straight lines)
     prev = np.concatenate([v[None, :], vel[:-1]], axis=0)
@@ -447,7 +459,8 @@ class MpcFollower:
         dt = cfg.step_s
         t_k = (np.arange(n) + 1) * dt
         vip_k, vel_k, psi_k = predict_vip_path(vip_p, vip_v, inp.vip_heading_rad, inp.vip_turn_rate_rad_s, t_k,
-                                               cfg.max_predicted_turn_rad)
+                                               cfg.max_predicted_turn_rad, inp.vip_speed_change_m_s2,
+                                               cfg.max_predicted_speed_change_s)
         heads_k = np.stack([np.cos(psi_k), np.sin(psi_k)], axis=1)
         normals_k = np.stack([-heads_k[:, 1], heads_k[:, 0]], axis=1)
         ref_k = np.column_stack([vip_k[:, 0:2] - target[0] * heads_k + target[2] * normals_k,

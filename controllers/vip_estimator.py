@@ -62,6 +62,12 @@ class VipEstimatorConfig:
     heading_time_constant_per_noise_s_m: float = 0.5  # added per metre of measured fix noise
     stopped_turn_rate_time_constant_s: float = 0.2
     gate_sigma: float = 6.0
+    speed_change_time_constant_s: float = 0.3  # low-pass of the estimated speed's rate of change
+    max_speed_change_m_s2: float = 1.5  # people change pace at 0.5-1 m/s^2
+    # noisier positions (without a velocity in the fix) give a speed change that is mostly noise
+    speed_change_max_noise_m: float = 0.3
+    # and fixes a second apart give a change a second old (1 Hz: jerk RMS 0.70 -> 0.78 m/s^3 with it)
+    speed_change_max_fix_interval_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -73,6 +79,7 @@ class VipEstimate:
     position_std_m: float
     age_s: float  # time since the last accepted fix
     turn_rate_rad_s: float = 0.0  # the heading filter's rate (decays to 0 while the VIP stands)
+    speed_change_m_s2: float = 0.0  # the rate at which the speed estimate changes (< 0: slowing)
 
     @property
     def speed_m_s(self) -> float:
@@ -98,6 +105,8 @@ class VipEstimator:
         self.fix_count = 0
         self._fix_interval_s: float | None = None
         self._last_fix_had_velocity = False
+        self._speed_change = 0.0
+        self._last_posterior: tuple[float, np.ndarray] | None = None
 
     @property
     def has_fix(self) -> bool:
@@ -206,7 +215,32 @@ class VipEstimator:
         self.fix_count += 1
         self._update_noise_estimate(t_s, pos)
         self._update_heading(t_s, heading_rad)
+        self._update_speed_change(t_s)
         return True
+
+    def _update_speed_change(self, t_s: float) -> None:
+        """Low-passed rate of change of the estimated speed along the velocity, between fixes."""
+        cfg = self.config
+        v = self._x[3:5].copy()
+        last, self._last_posterior = self._last_posterior, (t_s, v)
+        speed = float(np.linalg.norm(v))
+        if last is None or t_s <= last[0] or speed < 0.1:
+            return
+        dt = t_s - last[0]
+        raw = float((v - last[1]) @ (v / speed)) / dt
+        k = 1.0 - math.exp(-dt / cfg.speed_change_time_constant_s)
+        self._speed_change += k * (raw - self._speed_change)
+        self._speed_change = float(np.clip(self._speed_change, -cfg.max_speed_change_m_s2, cfg.max_speed_change_m_s2))
+
+    @property
+    def speed_change_m_s2(self) -> float:
+        """The speed's rate of change, where it can be told from noise (else 0)."""
+        cfg = self.config
+        if self.fix_interval_s > cfg.speed_change_max_fix_interval_s:
+            return 0.0
+        if not self._last_fix_had_velocity and self.measured_noise_m > cfg.speed_change_max_noise_m:
+            return 0.0
+        return self._speed_change
 
     @property
     def fix_interval_s(self) -> float:
@@ -300,7 +334,7 @@ class VipEstimator:
         if heading is None:
             heading = math.atan2(vel[1], vel[0]) if np.linalg.norm(vel[:2]) > 1e-6 else 0.0
         return VipEstimate(t_s, pos, vel, float(heading), math.sqrt(max(pos_var, 0.0)), t_s - (self._last_fix_s or t_s),
-                           self._turn_rate)
+                           self._turn_rate, self.speed_change_m_s2)
 
     def advance_heading(self, t_s: float) -> None:
         """Let the heading filter run on between fixes (called by the follower)."""

@@ -133,6 +133,18 @@ def test_the_time_a_stop_goes_unseen_follows_the_fix_rate_and_noise(rate_hz, noi
     assert low <= f.stop_detection_delay_s(1.3) <= high
 
 
+def test_a_stop_seen_coming_is_met_further_off():
+    """Clean 10 Hz fixes: the VIP's slowing is carried on in the MPC's prediction, so the drone
+    brakes with the VIP instead of after it (PX4 walk: minimum distance 3.79 -> 3.91 m)."""
+    legs = [Walk(30.0, 1.4), Stop(6.0), Walk(10.0, 1.2)]
+    mins = {}
+    for predict in (False, True):
+        cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0, predict_speed_changes=predict)
+        log = run_closed_loop("mpc", legs, seed=0, config=cfg)
+        mins[predict] = follow_metrics(log, legs, config=cfg)["distance_min_m"]
+    assert mins[True] > mins[False] + 0.05 and mins[True] > 3.8, mins
+
+
 def test_fixes_that_carry_the_velocity_keep_the_distance_in_noisy_fixes():
     """1 m of position noise (a phone): with the velocity in each fix (0.3 m/s of noise, a phone's
     Doppler speed) the estimate follows a stop and a restart far sooner than from positions alone,

@@ -9,7 +9,7 @@ import pytest
 
 from controllers.camera import CameraModel
 from controllers.geometry import VipModel, derive_band
-from controllers.mpc import KeepOutCircle, MpcConfig, MpcFollower, MpcProblemInput
+from controllers.mpc import KeepOutCircle, MpcConfig, MpcFollower, MpcProblemInput, predict_vip_path
 
 BAND = derive_band(CameraModel(), VipModel())
 TARGET = BAND.largest_margin_point()
@@ -151,3 +151,16 @@ def test_yaw_plan_turns_towards_the_vip(mpc):
     plan = mpc.solve(_input(0.0, [-6, 3, -5], [0, 0, 0], [0, 0, 0], math.radians(90.0), [0, 0, 0], [0, 0, 0], 0.0))
     bearing = math.atan2(0 - 3, 0 + 6)
     assert abs(math.remainder(plan.yaw_rad[-1] - bearing, 2 * math.pi)) < abs(math.remainder(math.radians(90) - bearing, 2 * math.pi))
+
+
+def test_the_vip_prediction_carries_a_speed_change_on_for_a_while_and_never_backwards():
+    t = np.arange(1, 21) * 0.1
+    pos, vel, _psi = predict_vip_path(np.zeros(3), np.array([1.2, 0.0, 0.0]), 0.0, 0.0, t, math.radians(45), -0.8, 0.5)
+    speed = np.linalg.norm(vel[:, :2], axis=1)
+    assert speed[t <= 0.5] == pytest.approx(1.2 - 0.8 * t[t <= 0.5])
+    assert np.all(speed[t > 0.5] == pytest.approx(0.8))  # held after 0.5 s
+    assert pos[-1, 0] == pytest.approx(1.2 * 0.5 - 0.4 * 0.25 + 0.8 * 1.5, abs=1e-9)  # exact for a piecewise-linear speed
+    _pos, vel, _psi = predict_vip_path(np.zeros(3), np.array([0.0, 0.5, 0.0]), 0.0, 0.0, t, math.radians(45), -1.5, 1.0)
+    assert np.all(vel[:, 1] >= 0.0) and vel[-1, 1] == 0.0  # stops, never walks backwards
+    _pos, vel, _psi = predict_vip_path(np.zeros(3), np.array([1.0, 0.0, 0.0]), 0.0, 0.0, t, math.radians(45), -0.8, 0.0)
+    assert np.allclose(vel[:, 0], 1.0)  # switched off
