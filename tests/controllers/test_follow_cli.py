@@ -40,7 +40,9 @@ def test_bad_arguments_are_refused_in_one_line(overrides, match):
 
 
 class _TargetSender(threading.Thread):
-    """A phone walking the route: FOLLOW_TARGET at 10 Hz (position + velocity), wall-clock time."""
+    """A phone walking the route: FOLLOW_TARGET at 10 Hz, wall-clock time, filled in as MAVSDK's
+    follow_me fills it: the position bit only, NaN for every unknown field (its velocity, accuracy,
+    attitude), so the follower must work from positions and ignore the rest."""
 
     def __init__(self, ap, frame, legs, start_ned) -> None:
         super().__init__(daemon=True)
@@ -70,9 +72,9 @@ class _TargetSender(threading.Thread):
             last = now
             w = self.walker.state
             lat, lon, _alt = self.frame.from_ned(w.position_ned_m[0], w.position_ned_m[1], 0.0)
-            vel = [float(x) for x in w.velocity_ned_m_s]
-            self.conn.mav.follow_target_send(int(now * 1000), 1 | 2, int(float(lat) * 1e7), int(float(lon) * 1e7),
-                                             488.0, vel, [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0] * 3, [0.0] * 3, 0)
+            nan = float("nan")
+            self.conn.mav.follow_target_send(int(now * 1000), 1, int(float(lat) * 1e7), int(float(lon) * 1e7),
+                                             488.0, [nan] * 3, [nan] * 3, [1.0, nan, nan, nan], [nan] * 3, [nan] * 3, 0)
             if self.walking_since is not None:
                 self.truth.append((now, snap.position_ned_m.copy(), snap.yaw_rad, w.position_ned_m.copy(), w.heading_rad))
 
