@@ -21,7 +21,12 @@ not know well (PX4 #17473).  Here:
   ``heading_time_constant_s``, longer for noisier fixes) that removes the gait's sway (~0.9 Hz) and
   yields the turn rate as its own state, bounded by
   ``max_heading_rate_rad_s``; it moves only while the VIP actually walks, so
-  a standing VIP does not spin the drone around.
+  a standing VIP does not spin the drone around;
+* a fix may carry the VIP's velocity (FOLLOW_TARGET with its velocity bit):
+  then a stop shows in the next fix however noisy the position is;
+* the rate at which the speed changes (a VIP slowing to a stop) is given to
+  the MPC's prediction only where it can be told from noise (fixes at 2 Hz or
+  more, with little noise or with a velocity).
 """
 
 from __future__ import annotations
