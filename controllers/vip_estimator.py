@@ -168,13 +168,13 @@ class VipEstimator:
             vel = None
         if velocity_std_m_s is None or not (math.isfinite(velocity_std_m_s) and velocity_std_m_s > 0):
             velocity_std_m_s = self.config.velocity_noise_m_s
-        self._last_fix_had_velocity = vel is not None
         if self._t is None:
             self._x = np.concatenate([pos, vel if vel is not None else np.zeros(3)])
             self._p = np.diag([std**2] * 3 + [(velocity_std_m_s if vel is not None else 1.5) ** 2] * 3)
             self._t = t_s
             self._last_fix_s = t_s
             self.fix_count += 1
+            self._last_fix_had_velocity = vel is not None
             self._recent.clear()
             self._recent.append((t_s, pos[:2].copy()))
             if heading_rad is not None and math.isfinite(heading_rad):
@@ -218,6 +218,7 @@ class VipEstimator:
             self._fix_interval_s = gap_s if self._fix_interval_s is None else self._fix_interval_s + 0.2 * (gap_s - self._fix_interval_s)
         self._last_fix_s = t_s
         self.fix_count += 1
+        self._last_fix_had_velocity = vel is not None
         self._update_noise_estimate(t_s, pos)
         self._update_heading(t_s, heading_rad)
         self._update_speed_change(t_s)
@@ -229,7 +230,10 @@ class VipEstimator:
         v = self._x[3:5].copy()
         last, self._last_posterior = self._last_posterior, (t_s, v)
         speed = float(np.linalg.norm(v))
-        if last is None or t_s <= last[0] or speed < 0.1:
+        if speed < 0.1:  # standing: a restart starts from no change, not from the stop's
+            self._speed_change = 0.0
+            return
+        if last is None or t_s <= last[0]:
             return
         dt = t_s - last[0]
         raw = float((v - last[1]) @ (v / speed)) / dt

@@ -345,3 +345,31 @@ def test_the_process_noise_calms_noisy_fixes_and_still_sees_a_stop():
     t, s_clean, truth = _speed_estimates(adaptive, 0.0)
     t_stop = t[np.flatnonzero((t > 10.0) & (truth < 0.01))[0]]
     assert np.all(s_clean[t > t_stop + 1.5] < 0.2)
+
+
+def _decelerating_fixes(rate_hz: float, noise_m: float, with_velocity: bool, seed: int = 5):
+    """A VIP at 1.4 m/s that slows at 0.8 m/s^2 from t = 10 s to a stop at 11.75 s."""
+    from controllers.vip_estimator import VipEstimator
+
+    rng = np.random.default_rng(seed)
+    est = VipEstimator()
+    readings = {}
+    for i in range(int(16 * rate_hz)):
+        t = i / rate_hz
+        slow = min(max(t - 10.0, 0.0), 1.75)
+        x = 1.4 * min(t, 10.0) + 1.4 * slow - 0.4 * slow**2  # walk, slow down, stand
+        v = max(0.0, 1.4 - 0.8 * slow) if t < 11.75 else 0.0
+        vel = np.array([v, 0.0, 0.0]) + np.append(rng.normal(0.0, 0.3, 2), 0.0) if with_velocity else None
+        est.add_fix(t, np.array([x, 0.0, 0.0]) + np.append(rng.normal(0.0, noise_m, 2), 0.0), vel)
+        readings[round(t, 2)] = est.estimate(t).speed_change_m_s2
+    return readings
+
+
+def test_the_estimator_reads_a_slowing_vip_only_where_it_can_tell_it_from_noise():
+    clean = _decelerating_fixes(10.0, 0.0, False)
+    assert all(abs(clean[round(t, 1)]) < 0.1 for t in np.arange(5.0, 9.9, 0.1))  # steady walking
+    assert -1.1 < clean[11.0] < -0.5  # slowing at 0.8 m/s^2
+    assert clean[15.0] == 0.0  # standing
+    assert all(v == 0.0 for v in _decelerating_fixes(1.0, 0.0, False).values())  # fixes a second apart
+    assert all(v == 0.0 for v in _decelerating_fixes(10.0, 1.0, False).values())  # 1 m of noise, positions only
+    assert _decelerating_fixes(10.0, 1.0, True)[11.0] < -0.3  # the same noise, with the velocity in each fix
