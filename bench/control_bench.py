@@ -152,9 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     px4 = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
     # (name, config, controller, fix rate Hz, fix noise m, fix velocity noise m/s or None for
     # positions only, the PX4 column it is compared with).  The "+vel" runs send each fix with
-    # the walker's velocity, as FOLLOW_TARGET does with its velocity bit set (MAVSDK's
-    # follow_me, QGroundControl): 5 cm/s from a tracker, 0.3 m/s with the 1 m of position noise
-    # of a phone, whose GNSS Doppler speed is good to a few tenths of a m/s.
+    # the walker's velocity, as FOLLOW_TARGET does with its velocity bit set (QGroundControl,
+    # when the phone reports a ground speed and direction; MAVSDK's follow_me sets only the
+    # position bit): 5 cm/s from a tracker, 0.3 m/s with the 1 m of position noise of a phone,
+    # whose GNSS Doppler speed is good to a few tenths of a m/s.
     runs = [("mpc 5m/5m", px4, "mpc", 10.0, 0.0, None, "px4 follow-me 10 Hz"),
             ("pd 5m/5m", px4, "pd", 10.0, 0.0, None, None),
             ("mpc band target", FollowerConfig(), "mpc", 10.0, 0.0, None, None),

@@ -161,7 +161,8 @@ def run_closed_loop(
     defaults (the follower takes its limits from them, as ``follow`` does).
     ``fix_velocity_noise_m_s``: None sends positions only; a value sends each fix with
     the walker's velocity plus that much noise (std, horizontal), as FOLLOW_TARGET does
-    with its velocity bit set (MAVSDK's follow_me, QGroundControl from a phone).
+    with its velocity bit set (QGroundControl from a phone that reports its ground speed;
+    MAVSDK's follow_me sets only the position bit).
     """
     from sitl.px4_params import ParameterStore
     from sitl.simulated_vehicle import SimulatedVehicle, TrajectorySetpoint

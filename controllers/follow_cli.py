@@ -1,7 +1,8 @@
 """``buddydrone follow``: a drop-in alternative to PX4's Follow-Me.
 
-It listens for FOLLOW_TARGET (what QGroundControl and MAVSDK's follow_me send
-from a phone) on its own MAVLink endpoint, takes off if the vehicle is on
+It listens for FOLLOW_TARGET (the message QGroundControl's and MAVSDK's follow-me
+send; MAVSDK's plugin sends it only to a vehicle in AUTO.FOLLOW_TARGET, so the
+sender must address this endpoint itself) on its own MAVLink endpoint, takes off if the vehicle is on
 the ground, and flies the follower (band target, MPC, Ruckig) through a
 ``flightstack`` offboard session at 50 Hz.  Target lost for ``--lost-timeout-s``
 -> Hold and report; Ctrl-C -> Hold.  At the end it prints the figures PX4
