@@ -46,7 +46,15 @@ class Recorder:
         return math.nan
 
 
-@pytest.mark.timeout(180)
+def _wait_sim(ap, done, wall_limit_s: float) -> None:
+    """Polls until ``done(snapshot)``: the wall limit is generous because a starved CI machine
+    slows the mock's simulated time down (lockstep-like), and every figure here is in simulated time."""
+    deadline = time.monotonic() + wall_limit_s
+    while time.monotonic() < deadline and not done(ap.snapshot()):
+        time.sleep(0.05)
+
+
+@pytest.mark.timeout(300)
 def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs):
     ap = autopilot_factory(speedup=4.0, estimator_noise_m=0.0)
     gcs.wait_heartbeat()
@@ -57,16 +65,13 @@ def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs):
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, wait_s=0.3)[:1] == [0]
     t_takeoff = ap.snapshot().time_s
     assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan, wait_s=0.3)[:1] == [0]
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and ap.snapshot().time_s < t_takeoff + 14.5:
-        time.sleep(0.05)
+    _wait_sim(ap, lambda s: s.time_s >= t_takeoff + 14.5, 120)
     t_land = ap.snapshot().time_s
     assert gcs.command(M.MAV_CMD_NAV_LAND, wait_s=0.3)[:1] == [0]
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and ap.snapshot().armed:
-        time.sleep(0.05)
+    _wait_sim(ap, lambda s: not s.armed, 120)
+    time.sleep(0.05)  # the recorder samples every 4 ms: let it see the disarm too
     samples = rec.stop()
-    assert not samples[-1].armed
+    assert not samples[-1].armed, f"still armed {samples[-1].time_s - t_land:.1f} s after LAND (sim lag {ap.sim_lag_s:.1f} s)"
 
     detected = rec.first(lambda s: s.landed_state == 3, t_arm) - t_takeoff
     liftoff = rec.first(lambda s: -s.position_ned_m[2] > 0.05, t_takeoff) - t_takeoff
@@ -89,7 +94,7 @@ def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs):
     assert disarm - on_ground == pytest.approx(2.0, abs=0.3)  # COM_DISARM_LAND
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(240)
 def test_offboard_position_step_response_matches_px4_sih(autopilot_factory, gcs):
     ap = autopilot_factory(speedup=3.0, estimator_noise_m=0.0)
     gcs.wait_heartbeat()
@@ -108,15 +113,14 @@ def test_offboard_position_step_response_matches_px4_sih(autopilot_factory, gcs)
         time.sleep(0.2)
         assert gcs.set_mode(6, 0) == [0, 0]
         assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and abs(ap.snapshot().position_ned_m[2] + 3.0) > 0.1:
-            time.sleep(0.05)
-        time.sleep(1.0)
+        _wait_sim(ap, lambda s: abs(s.position_ned_m[2] + 3.0) <= 0.1, 90)
+        t_settle = ap.snapshot().time_s
+        _wait_sim(ap, lambda s: s.time_s >= t_settle + 3.0, 60)
         rec = Recorder(ap)
         time.sleep(0.05)
         t0 = ap.snapshot().time_s
         target[0] = 5.0
-        time.sleep(10.0 / 3)
+        _wait_sim(ap, lambda s: s.time_s >= t0 + 10.0, 90)
         samples = rec.stop()
     finally:
         stop.set()
