@@ -68,8 +68,11 @@ def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs):
     _wait_sim(ap, lambda s: s.time_s >= t_takeoff + 14.5, 120)
     t_land = ap.snapshot().time_s
     assert gcs.command(M.MAV_CMD_NAV_LAND, wait_s=0.3)[:1] == [0]
-    _wait_sim(ap, lambda s: not s.armed, 120)
-    time.sleep(0.05)  # the recorder samples every 4 ms: let it see the disarm too
+    # wait on the recorder's own samples: stopping it when the snapshot shows the disarm could
+    # end the record one sample before it (a CI failure)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (rec.samples and not rec.samples[-1].armed):
+        time.sleep(0.05)
     samples = rec.stop()
     assert not samples[-1].armed, f"still armed {samples[-1].time_s - t_land:.1f} s after LAND (sim lag {ap.sim_lag_s:.1f} s)"
 
