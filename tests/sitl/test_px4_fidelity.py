@@ -46,16 +46,10 @@ class Recorder:
         return math.nan
 
 
-def _wait_sim(ap, done, wall_limit_s: float) -> None:
-    """Polls until ``done(snapshot)``: the wall limit is generous because a starved CI machine
-    slows the mock's simulated time down (lockstep-like), and every figure here is in simulated time."""
-    deadline = time.monotonic() + wall_limit_s
-    while time.monotonic() < deadline and not done(ap.snapshot()):
-        time.sleep(0.05)
-
-
 @pytest.mark.timeout(300)
-def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs):
+def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs, until):
+    # Wall limits are generous: a starved CI machine slows the mock's simulated time down
+    # (lockstep-like), and every figure here is in simulated time.
     ap = autopilot_factory(speedup=4.0, estimator_noise_m=0.0)
     gcs.wait_heartbeat()
     gcs.wait_ready()
@@ -65,14 +59,12 @@ def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs):
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, wait_s=0.3)[:1] == [0]
     t_takeoff = ap.snapshot().time_s
     assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan, wait_s=0.3)[:1] == [0]
-    _wait_sim(ap, lambda s: s.time_s >= t_takeoff + 14.5, 120)
+    until(lambda: ap.snapshot().time_s >= t_takeoff + 14.5, 120, 0.05)
     t_land = ap.snapshot().time_s
     assert gcs.command(M.MAV_CMD_NAV_LAND, wait_s=0.3)[:1] == [0]
     # wait on the recorder's own samples: stopping it when the snapshot shows the disarm could
     # end the record one sample before it (a CI failure)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not (rec.samples and not rec.samples[-1].armed):
-        time.sleep(0.05)
+    until(lambda: rec.samples and not rec.samples[-1].armed, 120, 0.05)
     samples = rec.stop()
     assert not samples[-1].armed, f"still armed {samples[-1].time_s - t_land:.1f} s after LAND (sim lag {ap.sim_lag_s:.1f} s)"
 
@@ -98,7 +90,7 @@ def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs):
 
 
 @pytest.mark.timeout(240)
-def test_offboard_position_step_response_matches_px4_sih(autopilot_factory, gcs):
+def test_offboard_position_step_response_matches_px4_sih(autopilot_factory, gcs, until):
     ap = autopilot_factory(speedup=3.0, estimator_noise_m=0.0)
     gcs.wait_heartbeat()
     gcs.wait_ready()
@@ -116,14 +108,14 @@ def test_offboard_position_step_response_matches_px4_sih(autopilot_factory, gcs)
         time.sleep(0.2)
         assert gcs.set_mode(6, 0) == [0, 0]
         assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
-        _wait_sim(ap, lambda s: abs(s.position_ned_m[2] + 3.0) <= 0.1, 90)
+        until(lambda: abs(ap.snapshot().position_ned_m[2] + 3.0) <= 0.1, 90, 0.05)
         t_settle = ap.snapshot().time_s
-        _wait_sim(ap, lambda s: s.time_s >= t_settle + 3.0, 60)
+        until(lambda: ap.snapshot().time_s >= t_settle + 3.0, 60, 0.05)
         rec = Recorder(ap)
         time.sleep(0.05)
         t0 = ap.snapshot().time_s
         target[0] = 5.0
-        _wait_sim(ap, lambda s: s.time_s >= t0 + 10.0, 90)
+        until(lambda: ap.snapshot().time_s >= t0 + 10.0, 90, 0.05)
         samples = rec.stop()
     finally:
         stop.set()
