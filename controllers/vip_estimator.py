@@ -177,6 +177,8 @@ class VipEstimator:
             self._last_fix_had_velocity = vel is not None
             self._recent.clear()
             self._recent.append((t_s, pos[:2].copy()))
+            # a re-acquired target starts its speed change afresh, not from the velocity before the gap
+            self._last_posterior, self._speed_change = None, 0.0
             if heading_rad is not None and math.isfinite(heading_rad):
                 self._heading, self._heading_t = float(heading_rad), t_s
             return True

@@ -373,3 +373,19 @@ def test_the_estimator_reads_a_slowing_vip_only_where_it_can_tell_it_from_noise(
     assert all(v == 0.0 for v in _decelerating_fixes(1.0, 0.0, False).values())  # fixes a second apart
     assert all(v == 0.0 for v in _decelerating_fixes(10.0, 1.0, False).values())  # 1 m of noise, positions only
     assert _decelerating_fixes(10.0, 1.0, True)[11.0] < -0.3  # the same noise, with the velocity in each fix
+
+
+def test_a_target_reacquired_after_a_jump_starts_its_speed_change_afresh():
+    """After 3 s without fixes a far-off fix restarts the filter; like a new filter, its next fix
+    must not read a speed change from the velocity before the gap (it read 0.2 m/s^2 here)."""
+    from controllers.vip_estimator import VipEstimator
+
+    est = VipEstimator()
+    for i in range(100):  # 10 s walking north at 1.4 m/s, clean 10 Hz fixes
+        est.add_fix(i / 10, np.array([1.4 * i / 10, 0.0, 0.0]))
+    fresh = VipEstimator()
+    for t in (14.0, 14.1):  # re-acquired 40 m east after 4 s, walking east at 1 m/s
+        fix = np.array([14.0, 40.0 + 1.0 * (t - 14.0), 0.0])
+        assert est.add_fix(t, fix) and fresh.add_fix(t, fix)
+    assert est.estimate(14.1).speed_m_s > 0.5  # moving: the change is read, not zeroed for standing
+    assert est.estimate(14.1).speed_change_m_s2 == fresh.estimate(14.1).speed_change_m_s2 == 0.0
