@@ -1,5 +1,6 @@
 """Benchmark of the controllers: MPC solve time per horizon, Ruckig step time, the
-follower's 50 Hz step, and a closed-loop run side by side with the PD baseline.
+follower's 50 Hz step, and closed-loop runs side by side with the PD baseline and
+with a model of PX4 Follow-Me on the same walk (``controllers.px4_follow_me``).
 
 Run:  .venv/bin/python bench/control_bench.py [--out DIR] [--quick]
 
@@ -163,7 +164,13 @@ def main(argv: list[str] | None = None) -> int:
             ("mpc 5m/5m 1 m noise", px4, "mpc", 10.0, 1.0, None, "px4 10 Hz 1 m noise"),
             ("mpc +vel 10 Hz", px4, "mpc", 10.0, 0.0, 0.05, "px4 follow-me 10 Hz"),
             ("mpc +vel 1 Hz", px4, "mpc", 1.0, 0.0, 0.05, "px4 follow-me 1 Hz"),
-            ("mpc +vel 1 m noise", px4, "mpc", 10.0, 1.0, 0.3, "px4 10 Hz 1 m noise")]
+            ("mpc +vel 1 m noise", px4, "mpc", 10.0, 1.0, 0.3, "px4 10 Hz 1 m noise"),
+            # PX4 Follow-Me's algorithm on the same walk (controllers.px4_follow_me, through the
+            # same mock position controller): the same-process baseline beside the table's figures
+            ("px4 model 10 Hz", px4, "px4", 10.0, 0.0, None, None),
+            ("px4 model 1 Hz", px4, "px4", 1.0, 0.0, None, None),
+            ("px4 model 1 m noise", px4, "px4", 10.0, 1.0, None, None)]
+    same_walk = {"mpc 5m/5m": "px4 model 10 Hz", "mpc 5m/5m 1 Hz": "px4 model 1 Hz", "mpc 5m/5m 1 m noise": "px4 model 1 m noise"}
     for name, cfg, kind, rate, noise, vel_noise, _ref in tqdm(runs, desc="closed-loop runs", unit="run"):
         log = run_closed_loop(kind, legs, seed=0, config=cfg, vip_rate_hz=rate, vip_noise_m=noise,
                               fix_velocity_noise_m_s=vel_noise)
@@ -177,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     keys = list(PX4_FOLLOW_ME_10HZ) + ["in_band_share", "vip_in_image_share", "min_horizontal_clearance_m"]
     px4_names = ["px4 follow-me 10 Hz", "px4 follow-me 1 Hz", "px4 10 Hz 1 m noise"]
     with_vel = [name for name, *_rest, vel_noise, _ref in runs if vel_noise is not None]
-    positions_only = [name for name, *_rest, vel_noise, _ref in runs if vel_noise is None]
+    positions_only = [name for name, _cfg, kind, *_rest, vel_noise, _ref in runs if vel_noise is None and kind != "px4"]
+    px4_names = list(same_walk.values()) + px4_names
     for title, names in (("positions only", positions_only), ("fixes with the velocity", with_vel)):
         print(f"\nClosed loop on the PX4 Follow-Me walk, {title} (figures after 10 s; PX4 columns from px4-facts.md):")
         print(f"{'figure':28s}" + "".join(f"{n:>21s}" for n in names + px4_names))
@@ -191,8 +199,17 @@ def main(argv: list[str] | None = None) -> int:
         results["losses_to_px4"][name] = lost
         print(f"{name} vs {ref}: beats PX4 on {len(PX4_FOLLOW_ME_10HZ) - len(lost)} of {len(PX4_FOLLOW_ME_10HZ)} figures"
               + (f"; not on {', '.join(lost)}" if lost else ""))
-    plot_runs(logs[:2], [rows[logs[0].name], rows[logs[1].name]], str(out / "closed_loop.png"),
-              "MPC follower vs PD baseline, PX4 Follow-Me walk, 5 m / 5 m")
+    results["losses_to_px4_model_same_walk"] = {}
+    for name, model in same_walk.items():
+        # the model has no home-altitude drift, so its height error is 0: that figure is the table's alone
+        figures = [k for k in PX4_FOLLOW_ME_10HZ if k != "height_rms_m"]
+        lost = [k for k in figures if not _beats(rows[name][k], rows[model][k], k)]
+        results["losses_to_px4_model_same_walk"][name] = lost
+        print(f"{name} vs {model} (same walk): beats it on {len(figures) - len(lost)} of {len(figures)} figures"
+              + (f"; not on {', '.join(lost)}" if lost else ""))
+    shown = [logs[0], logs[1], next(log for log in logs if log.name == "px4 model 10 Hz")]
+    plot_runs(shown, [rows[log.name] for log in shown], str(out / "closed_loop.png"),
+              "MPC follower vs PD baseline and the PX4 Follow-Me model, PX4 Follow-Me walk, 5 m / 5 m, 10 Hz")
     cfg = FollowerConfig()
     band = derive_band(cfg.camera, cfg.vip, cfg.band)
     plot_band(band, str(out / "band.png"), band.largest_margin_point())

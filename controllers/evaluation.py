@@ -181,8 +181,14 @@ def run_closed_loop(
         probe = Follower(cfg)  # for the same target choice
         target_d, target_h = probe.target_distance_m, probe.target_height_above_head_m + cfg.vip.height_m
         ctl = PdFollower(target_d, target_h, cfg.vip.height_m)
+    elif controller == "px4":
+        from controllers.px4_follow_me import Px4FollowMeConfig, Px4FollowMeModel
+
+        probe = Follower(cfg)
+        target_d, target_h = probe.target_distance_m, probe.target_height_above_head_m + cfg.vip.height_m
+        ctl = Px4FollowMeModel(Px4FollowMeConfig(distance_m=target_d, height_m=target_h))
     else:
-        raise ValueError(f"controller must be 'mpc' or 'pd', got {controller!r}")
+        raise ValueError(f"controller must be 'mpc', 'pd' or 'px4', got {controller!r}")
     log = RunLog(controller, target_d, target_h)
     rows: dict[str, list] = {k: [] for k in ("t", "dp", "dv", "da", "dy", "vp", "vv", "vh", "sa", "sv", "sy")}
     next_fix = 0.0
@@ -207,7 +213,10 @@ def run_closed_loop(
                 vel = None
                 if fix_velocity_noise_m_s is not None:
                     vel = ws.velocity_ned_m_s + rng.normal(0.0, fix_velocity_noise_m_s, 3) * np.array([1, 1, 0])
-                ctl.observe_vip(t, fix, vel, fix_std_m)
+                if controller == "px4":
+                    ctl.observe_target(t, fix, vel)
+                else:
+                    ctl.observe_vip(t, fix, vel, fix_std_m)
         s = veh.state
         kin = VehicleKinematics(t, s.position_ned_m.copy(), s.velocity_ned_m_s.copy(), float(s.yaw_rad))
         if controller == "mpc":
@@ -220,6 +229,19 @@ def run_closed_loop(
             rows["sv"].append(sp.velocity_ned_m_s)
             rows["sy"].append(sp.yaw_rad)
             log.states.append(ctl.state)
+        elif controller == "px4":
+            psp = ctl.step(t, kin.position_ned_m)
+            if psp is None:  # no target yet: hold
+                veh.set_setpoint(TrajectorySetpoint(position_ned_m=kin.position_ned_m, yaw_rad=kin.yaw_rad))
+                rows["sv"].append(np.full(3, np.nan))
+                rows["sy"].append(kin.yaw_rad)
+            else:
+                veh.set_setpoint(TrajectorySetpoint(position_ned_m=psp.position_ned_m, velocity_ned_m_s=psp.velocity_ned_m_s,
+                                                    acceleration_ned_m_s2=psp.acceleration_ned_m_s2, yaw_rad=psp.yaw_rad))
+                rows["sv"].append(psp.velocity_ned_m_s)
+                rows["sy"].append(psp.yaw_rad)
+            rows["sa"].append(np.full(3, np.nan))
+            log.states.append("px4")
         else:
             cmd = ctl.step(t, kin)
             veh.set_setpoint(TrajectorySetpoint(velocity_ned_m_s=cmd.velocity_ned_m_s, yaw_rad=cmd.yaw_rad))

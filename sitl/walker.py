@@ -60,16 +60,24 @@ class WalkerState:
     finished: bool
 
 
-def px4_followme_walk() -> list[Leg]:
+def px4_followme_walk(u_turn_speed_m_s: float = 1.2) -> list[Leg]:
     """The kind of walk PX4 Follow-Me was measured on (px4-facts.md): ~100 s at
-    1.2-1.4 m/s with a 90 deg turn, a stop, a restart and a U-turn."""
+    1.2-1.4 m/s with a 90 deg turn, a stop, a restart and a U-turn.
+
+    The U-turn is walked at walking speed (60 deg/s, a 1.1 m radius at 1.2 m/s): PX4
+    freezes the target's course below 1 m/s, and the model of PX4 Follow-Me
+    (``controllers.px4_follow_me``) reproduces the table's behind-angle figures on this
+    walk (19.9 / 114 deg at 10 Hz, 19.6 / 104 deg at 1 Hz against 19 / 98 and
+    19 / 104), while a U-turn slowed to 0.6 m/s leaves it 180 deg off, far from the
+    table.  ``u_turn_speed_m_s=0.6`` gives that harder walk.
+    """
     return [
         Walk(30.0, 1.3),
         Turn(90.0, 45.0, 1.2),
         Walk(20.0, 1.4),
         Stop(8.0),
         Walk(15.0, 1.2),
-        Turn(180.0, 60.0, 0.6),
+        Turn(180.0, 60.0, u_turn_speed_m_s),
         Walk(30.0, 1.3),
     ]
 
