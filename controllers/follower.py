@@ -91,6 +91,12 @@ class FollowerConfig:
     limit_split_window_s: float = 0.5  # plan time whose needs split the stream's norm limits per axis
     mpc_step_s: float | None = None  # MPC discretisation step; None = one MPC period
     predict_turns: bool = True  # constant-turn VIP prediction while the VIP turns (see docs)
+    # Where the estimator tells turns from sway (clean fixes at 2 Hz or more), the MPC's reference
+    # orbits round the VIP from the drone's bearing at most this fast (m/s along the circle; see
+    # controllers.mpc._orbit_headings; None: straight behind).  PX4 walk, 10 Hz, with the turn
+    # detector: behind angle 20.2 / 108 -> 18.4 / 96 deg, minimum distance 3.36 -> 3.70 m, jerk RMS
+    # 0.52 -> 0.69 m/s^3.  Sparse or noisy fixes keep the plain reference (1 Hz: time back 6.4 -> 7.7 s).
+    orbit_speed_m_s: float | None = 4.0
     predict_speed_changes: bool = True  # carry the VIP's slowing / speeding up on for MpcConfig.max_predicted_speed_change_s
     # Distance kept in reserve against a stop not yet seen: this share of (VIP speed x the time a
     # stop goes unseen, Follower.stop_detection_delay_s: one fix interval, longer in noisy fixes).
@@ -318,6 +324,7 @@ class Follower:
             band=band, obstacles=self.obstacles,
             vip_turn_rate_rad_s=est.turn_rate_rad_s if cfg.predict_turns else 0.0,
             vip_speed_change_m_s2=est.speed_change_m_s2 if cfg.predict_speed_changes else 0.0,
+            max_orbit_speed_m_s=cfg.orbit_speed_m_s if self.estimator.detects_turns else None,
         )
         plan = self.mpc.solve(inp)
         self.last_plan = plan

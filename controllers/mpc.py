@@ -139,6 +139,7 @@ class MpcProblemInput:
     lateral_offset_m: float = 0.0
     vip_turn_rate_rad_s: float = 0.0  # > 0: turning right; the prediction follows an arc
     vip_speed_change_m_s2: float = 0.0  # the VIP slowing (< 0) or speeding up along its velocity
+    max_orbit_speed_m_s: float | None = None  # the reference swings round the VIP at most this fast (see _orbit_headings)
 
 
 @dataclass
@@ -214,6 +215,37 @@ def predict_vip_path(position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray, h
     prev = np.concatenate([v[None, :], vel[:-1]], axis=0)
     pos = np.asarray(position_ned_m, dtype=float)[None, :] + np.cumsum(0.5 * (prev + vel) * dt[:, None], axis=0)
     return pos, vel, heading_rad + turn
+
+
+def _orbit_headings(inp: MpcProblemInput, psi_k: np.ndarray, rate_k: np.ndarray,
+                    t_k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The reference's headings and rates when the drone is round the VIP from "behind": an orbit.
+
+    Why: a reference placed straight behind a VIP who turns jumps round the circle faster
+    than the drone can follow, and the plan cuts inside (minimum distance 3.36 m in the
+    U-turn).  With ``inp.max_orbit_speed_m_s`` the reference starts at the drone's own
+    bearing and swings towards behind at most at that speed along the circle (the way the
+    VIP turns when it is half a turn away), with that speed in its velocity, so the QP is
+    asked for an orbit it can fly (PX4 Follow-Me rate-limits its orbit angle the same way).
+    """
+    speed = inp.max_orbit_speed_m_s
+    if speed is None or not (math.isfinite(speed) and speed > 0 and inp.target_distance_m > 0):
+        return psi_k, rate_k
+    rel0 = np.asarray(inp.position_ned_m, float)[0:2] - np.asarray(inp.vip_position_ned_m, float)[0:2]
+    if float(np.hypot(*rel0)) < 0.5:
+        return psi_k, rate_k
+    heading0 = math.atan2(rel0[1], rel0[0]) + math.pi  # the heading the drone is behind now
+    gap = np.empty_like(psi_k)
+    gap[0] = math.remainder(float(psi_k[0]) - heading0, 2 * math.pi)
+    turn = inp.vip_turn_rate_rad_s
+    if abs(gap[0]) > math.radians(150.0) and abs(turn) > math.radians(5.0) and gap[0] * turn < 0:
+        gap[0] += math.copysign(2 * math.pi, turn)  # round the way the VIP turns, not against it
+    for k in range(1, len(psi_k)):
+        gap[k] = gap[k - 1] + math.remainder(float(psi_k[k] - psi_k[k - 1]), 2 * math.pi)
+    w_max = inp.max_orbit_speed_m_s / inp.target_distance_m
+    limit = w_max * t_k
+    clipped = np.abs(gap) > limit
+    return heading0 + np.clip(gap, -limit, limit), np.where(clipped, np.sign(gap) * w_max, rate_k)
 
 
 def _clip_norm(rows: np.ndarray, limit: float) -> np.ndarray:
@@ -461,17 +493,19 @@ class MpcFollower:
         vip_k, vel_k, psi_k = predict_vip_path(vip_p, vip_v, inp.vip_heading_rad, inp.vip_turn_rate_rad_s, t_k,
                                                cfg.max_predicted_turn_rad, inp.vip_speed_change_m_s2,
                                                cfg.max_predicted_speed_change_s)
+        turning = np.abs(inp.vip_turn_rate_rad_s * t_k) < cfg.max_predicted_turn_rad
+        rate_k = np.where(turning, inp.vip_turn_rate_rad_s, 0.0)
+        psi_k, rate_k = _orbit_headings(inp, psi_k, rate_k, t_k)
         heads_k = np.stack([np.cos(psi_k), np.sin(psi_k)], axis=1)
         normals_k = np.stack([-heads_k[:, 1], heads_k[:, 0]], axis=1)
         ref_k = np.column_stack([vip_k[:, 0:2] - target[0] * heads_k + target[2] * normals_k,
                                  vip_k[:, 2] - inp.vip_height_m - target[1]])
         # The velocity to match is the reference point's (it orbits while the VIP turns), not the VIP's:
-        # d/dt (p - d h + l n) = v - d psi' n - l psi' h, with psi' the predicted turn rate while it lasts.
+        # d/dt (p - d h + l n) = v - d psi' n - l psi' h, with psi' the predicted turn rate while it lasts
+        # (or the orbit's rate).
         ref_vel_k = vel_k.copy()
         if cfg.match_reference_velocity:
-            turning = np.abs(inp.vip_turn_rate_rad_s * t_k) < cfg.max_predicted_turn_rad
-            rate_k = np.where(turning, inp.vip_turn_rate_rad_s, 0.0)[:, None]
-            ref_vel_k[:, 0:2] -= rate_k * (target[0] * normals_k + target[2] * heads_k)
+            ref_vel_k[:, 0:2] -= rate_k[:, None] * (target[0] * normals_k + target[2] * heads_k)
         if self._z_warm is not None:
             xs_prev, _ = self._unpack(self._z_warm, x0)
             lin_k = xs_prev[1:, 0:3]

@@ -22,6 +22,10 @@ not know well (PX4 #17473).  Here:
   yields the turn rate as its own state, bounded by
   ``max_heading_rate_rad_s``; it moves only while the VIP actually walks, so
   a standing VIP does not spin the drone around;
+* with clean fixes at 2 Hz or more (a tracker), a fast heading filter runs
+  beside it, and the gap between the two, measured against its spread while
+  walking straight (the sway), tells a turn: during a turn the fast filter's
+  heading and rate are reported, outside turns no turn rate at all;
 * a fix may carry the VIP's velocity (FOLLOW_TARGET with its velocity bit):
   then a stop shows in the next fix however noisy the position is;
 * the rate at which the speed changes (a VIP slowing to a stop) is given to
@@ -66,6 +70,19 @@ class VipEstimatorConfig:
     heading_time_constant_s: float = 0.3
     heading_time_constant_per_noise_s_m: float = 0.5  # added per metre of measured fix noise
     stopped_turn_rate_time_constant_s: float = 0.2
+    # Turns told from the gait's sway (clean fixes at 2 Hz or more, a tracker's): a second, fast
+    # heading filter runs beside the slow one; while walking straight the two differ only by the
+    # sway, whose spread is measured, and a difference beyond turn_detect_sigmas of it (and at
+    # least turn_detect_min_deg) is a turn, during which the fast filter's heading and rate are
+    # reported.  Outside turns no turn rate is reported: the sway's +-0.2 rad/s times the 5 m lever
+    # was most of the drone's jerk on a straight walk (0.33 of 0.62 m/s^3).  0 sigmas: one filter.
+    turn_detect_sigmas: float = 3.0
+    turn_detect_min_deg: float = 6.0
+    turn_detect_max_noise_m: float = 0.2  # noisier fixes: their noise would pass the test
+    turn_detect_max_fix_interval_s: float = 0.5  # sparser fixes: too few to tell a turn in time
+    turning_heading_time_constant_s: float = 0.1
+    jitter_time_constant_s: float = 2.0
+    turn_report_time_constant_s: float = 0.15  # the hand-over between the filters
     gate_sigma: float = 6.0
     speed_change_time_constant_s: float = 0.3  # low-pass of the estimated speed's rate of change
     max_speed_change_m_s2: float = 1.5  # people change pace at 0.5-1 m/s^2
@@ -103,6 +120,11 @@ class VipEstimator:
         self._heading: float | None = None
         self._heading_t: float | None = None
         self._turn_rate = 0.0
+        self._fast_heading: float | None = None  # the turn detector's fast filter (VipEstimatorConfig)
+        self._fast_rate = 0.0
+        self._jitter_var = math.radians(2.0) ** 2  # spread of fast - slow heading while walking straight
+        self._turning = False
+        self._turn_share = 0.0  # 0..1: how far the reported heading and rate are the fast filter's
         self._recent: deque[tuple[float, np.ndarray]] = deque(maxlen=3)  # last fixes (t, horizontal position)
         self._noise_var = self.config.position_noise_m**2
         self._nis = 1.0  # low-passed normalised innovation squared, per axis (1 = the model fits)
@@ -181,6 +203,7 @@ class VipEstimator:
             self._last_posterior, self._speed_change = None, 0.0
             if heading_rad is not None and math.isfinite(heading_rad):
                 self._heading, self._heading_t = float(heading_rad), t_s
+            self._fast_heading, self._fast_rate, self._turning, self._turn_share = self._heading, 0.0, False, 0.0
             return True
         x_before, p_before, t_before = self._x.copy(), self._p.copy(), self._t
         self._predict(max(t_s, self._t))
@@ -291,10 +314,12 @@ class VipEstimator:
         self._noise_var += g * (sample - self._noise_var)
 
     def _update_heading(self, t_s: float, heading_hint_rad: float | None) -> None:
-        """Advance the heading filter to ``t_s`` towards the velocity's direction.
+        """Advance the heading filters to ``t_s`` towards the velocity's direction.
 
         Critically damped: psi'' = w^2 (direction - psi) - 2 w psi', w = 1/time constant,
         with |psi'| <= max_heading_rate; while the VIP stands, psi stays and psi' decays.
+        The slow filter keeps the gait's sway out; the fast one follows a turn, which the
+        gap between them tells from the sway (see VipEstimatorConfig.turn_detect_sigmas).
         """
         cfg = self.config
         v = self._x[3:5]
@@ -311,14 +336,27 @@ class VipEstimator:
             else:
                 return
             self._heading_t, self._turn_rate = t_s, 0.0
+            self._fast_heading, self._fast_rate = self._heading, 0.0
             return
         dt = t_s - (self._heading_t if self._heading_t is not None else t_s)
         if dt <= 0.0:
             return
-        # noisier fixes -> a noisier velocity direction -> a slower heading (the measured noise)
-        w = 1.0 / (cfg.heading_time_constant_s + cfg.heading_time_constant_per_noise_s_m * self.measured_noise_m)
+        if self._fast_heading is None:
+            self._fast_heading, self._fast_rate = self._heading, 0.0
         direction = math.atan2(v[1], v[0])
-        psi, rate = self._heading, self._turn_rate
+        # noisier fixes -> a noisier velocity direction -> slower headings (the measured noise)
+        extra = cfg.heading_time_constant_per_noise_s_m * self.measured_noise_m
+        self._heading, self._turn_rate = self._follow_direction(
+            self._heading, self._turn_rate, direction, walking, dt, 1.0 / (cfg.heading_time_constant_s + extra))
+        self._fast_heading, self._fast_rate = self._follow_direction(
+            self._fast_heading, self._fast_rate, direction, walking, dt, 1.0 / (cfg.turning_heading_time_constant_s + extra))
+        self._heading_t = t_s
+        self._update_turn_detection(dt, walking)
+
+    def _follow_direction(self, psi: float, rate: float, direction: float, walking: bool, dt: float,
+                          w: float) -> tuple[float, float]:
+        """One critically damped heading filter advanced by ``dt`` (20 ms sub-steps)."""
+        cfg = self.config
         steps = max(1, math.ceil(dt / 0.02))
         h = dt / steps
         for _ in range(steps):
@@ -329,9 +367,51 @@ class VipEstimator:
             else:
                 rate *= math.exp(-h / cfg.stopped_turn_rate_time_constant_s)
             psi += h * rate
-        self._heading = math.remainder(psi, 2 * math.pi)
-        self._turn_rate = rate
-        self._heading_t = t_s
+        return math.remainder(psi, 2 * math.pi), rate
+
+    def _update_turn_detection(self, dt: float, walking: bool) -> None:
+        cfg = self.config
+        gap = math.remainder(self._fast_heading - self._heading, 2 * math.pi)
+        threshold = max(math.radians(cfg.turn_detect_min_deg), cfg.turn_detect_sigmas * math.sqrt(self._jitter_var))
+        if not (walking and self.detects_turns):
+            self._turning = False
+        elif abs(gap) > threshold:
+            self._turning = True
+        elif self._turning and abs(gap) < 0.5 * threshold:
+            self._turning = False  # the slow heading has caught up: the turn is over
+        if walking and self.detects_turns and not self._turning:
+            # the spread is learnt from gaps within 2 sigma; beyond, the start of a turn would teach
+            # it to ignore that turn, so such gaps count as 2 sigma and at a tenth of the weight
+            k = 1.0 - math.exp(-dt / cfg.jitter_time_constant_s)
+            if gap * gap <= 4.0 * self._jitter_var:
+                self._jitter_var += k * (gap * gap - self._jitter_var)
+            else:
+                self._jitter_var += 0.1 * k * 3.0 * self._jitter_var
+        k = 1.0 - math.exp(-dt / cfg.turn_report_time_constant_s)
+        self._turn_share += k * ((1.0 if self._turning else 0.0) - self._turn_share)
+
+    @property
+    def detects_turns(self) -> bool:
+        """Whether turns are told from sway here: clean fixes at 2 Hz or more (VipEstimatorConfig)."""
+        cfg = self.config
+        return (cfg.turn_detect_sigmas > 0 and self.measured_noise_m <= cfg.turn_detect_max_noise_m
+                and 0.0 < self.fix_interval_s <= cfg.turn_detect_max_fix_interval_s)
+
+    @property
+    def turning(self) -> bool:
+        """Whether the turn detector sees the VIP turning."""
+        return self._turning
+
+    def _reported_heading_and_rate(self) -> tuple[float | None, float]:
+        """The heading (slow, handing over to fast in a turn) and turn rate the estimate carries."""
+        if self._heading is None:
+            return None, 0.0
+        fast = self._heading if self._fast_heading is None else self._fast_heading
+        share = self._turn_share
+        heading = math.remainder(self._heading + share * math.remainder(fast - self._heading, 2 * math.pi), 2 * math.pi)
+        # where turns are detected the slow filter's rate is the sway's and is not reported
+        slow_rate = 0.0 if self.detects_turns else self._turn_rate
+        return heading, share * self._fast_rate + (1.0 - share) * slow_rate
 
     def estimate(self, t_s: float) -> VipEstimate | None:
         """The state predicted to ``t_s`` (None before the first fix).  Does not change the filter."""
@@ -341,11 +421,11 @@ class VipEstimator:
         pos = self._x[0:3] + self._x[3:6] * dt
         vel = self._x[3:6].copy()
         pos_var = float(np.trace(self._p[0:2, 0:2])) / 2 + (self.config.accel_noise_m_s2 * dt**1.5) ** 2 / 3
-        heading = self._heading
+        heading, turn_rate = self._reported_heading_and_rate()
         if heading is None:
             heading = math.atan2(vel[1], vel[0]) if np.linalg.norm(vel[:2]) > 1e-6 else 0.0
         return VipEstimate(t_s, pos, vel, float(heading), math.sqrt(max(pos_var, 0.0)), t_s - (self._last_fix_s or t_s),
-                           self._turn_rate, self.speed_change_m_s2)
+                           turn_rate, self.speed_change_m_s2)
 
     def advance_heading(self, t_s: float) -> None:
         """Let the heading filter run on between fixes (called by the follower)."""
