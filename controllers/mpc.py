@@ -217,8 +217,8 @@ def predict_vip_path(position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray, h
     return pos, vel, heading_rad + turn
 
 
-def _orbit_headings(inp: MpcProblemInput, psi_k: np.ndarray, rate_k: np.ndarray,
-                    t_k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _orbit_headings(inp: MpcProblemInput, psi_k: np.ndarray, rate_k: np.ndarray, t_k: np.ndarray,
+                    previous_sign: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
     """The reference's headings and rates when the drone is round the VIP from "behind": an orbit.
 
     Why: a reference placed straight behind a VIP who turns jumps round the circle faster
@@ -227,25 +227,29 @@ def _orbit_headings(inp: MpcProblemInput, psi_k: np.ndarray, rate_k: np.ndarray,
     bearing and swings towards behind at most at that speed along the circle (the way the
     VIP turns when it is half a turn away), with that speed in its velocity, so the QP is
     asked for an orbit it can fly (PX4 Follow-Me rate-limits its orbit angle the same way).
+    Half a turn away the way round is ambiguous: the orbit keeps going the way it went
+    (``previous_sign``), else the way the VIP turns; the sign it took is returned.
     """
     speed = inp.max_orbit_speed_m_s
     if speed is None or not (math.isfinite(speed) and speed > 0 and inp.target_distance_m > 0):
-        return psi_k, rate_k
+        return psi_k, rate_k, 0.0
     rel0 = np.asarray(inp.position_ned_m, float)[0:2] - np.asarray(inp.vip_position_ned_m, float)[0:2]
     if float(np.hypot(*rel0)) < 0.5:
-        return psi_k, rate_k
+        return psi_k, rate_k, 0.0
     heading0 = math.atan2(rel0[1], rel0[0]) + math.pi  # the heading the drone is behind now
     gap = np.empty_like(psi_k)
     gap[0] = math.remainder(float(psi_k[0]) - heading0, 2 * math.pi)
     turn = inp.vip_turn_rate_rad_s
-    if abs(gap[0]) > math.radians(150.0) and abs(turn) > math.radians(5.0) and gap[0] * turn < 0:
-        gap[0] += math.copysign(2 * math.pi, turn)  # round the way the VIP turns, not against it
+    way = previous_sign or (math.copysign(1.0, turn) if abs(turn) > math.radians(5.0) else 0.0)
+    if abs(gap[0]) > math.radians(150.0) and gap[0] * way < 0:
+        gap[0] += math.copysign(2 * math.pi, way)
     for k in range(1, len(psi_k)):
         gap[k] = gap[k - 1] + math.remainder(float(psi_k[k] - psi_k[k - 1]), 2 * math.pi)
-    w_max = inp.max_orbit_speed_m_s / inp.target_distance_m
+    w_max = speed / inp.target_distance_m
     limit = w_max * t_k
     clipped = np.abs(gap) > limit
-    return heading0 + np.clip(gap, -limit, limit), np.where(clipped, np.sign(gap) * w_max, rate_k)
+    sign = math.copysign(1.0, gap[0]) if abs(gap[0]) > math.radians(90.0) else 0.0
+    return heading0 + np.clip(gap, -limit, limit), np.where(clipped, np.sign(gap) * w_max, rate_k), sign
 
 
 def _clip_norm(rows: np.ndarray, limit: float) -> np.ndarray:
@@ -449,6 +453,7 @@ class MpcFollower:
         self._u_prev = np.zeros(nu)
         self.solve_count = 0
         self.fallback_count = 0
+        self._orbit_sign = 0.0  # the way the reference last went round the VIP (see _orbit_headings)
 
     # --- helpers -------------------------------------------------------------------------
     def reset(self) -> None:
@@ -456,6 +461,7 @@ class MpcFollower:
         self._z_warm = self._lam_a = self._lam_x = None
         self._last_result = None
         self._u_prev = np.zeros(self._nu)
+        self._orbit_sign = 0.0
 
     def _unpack(self, zsol: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n, nx, nu = self._n, self._nx, self._nu
@@ -495,7 +501,7 @@ class MpcFollower:
                                                cfg.max_predicted_speed_change_s)
         turning = np.abs(inp.vip_turn_rate_rad_s * t_k) < cfg.max_predicted_turn_rad
         rate_k = np.where(turning, inp.vip_turn_rate_rad_s, 0.0)
-        psi_k, rate_k = _orbit_headings(inp, psi_k, rate_k, t_k)
+        psi_k, rate_k, self._orbit_sign = _orbit_headings(inp, psi_k, rate_k, t_k, self._orbit_sign)
         heads_k = np.stack([np.cos(psi_k), np.sin(psi_k)], axis=1)
         normals_k = np.stack([-heads_k[:, 1], heads_k[:, 0]], axis=1)
         ref_k = np.column_stack([vip_k[:, 0:2] - target[0] * heads_k + target[2] * normals_k,

@@ -112,3 +112,22 @@ def test_on_the_px4_walk_the_drone_gets_round_the_u_turn_sooner():
     assert runs[4.0]["behind_angle_rms_deg"] < runs[None]["behind_angle_rms_deg"]
     assert runs[4.0]["distance_min_m"] > runs[None]["distance_min_m"]  # the plain reference cuts inside
     assert runs[4.0]["jerk_rms_m_s3"] < 0.75 and runs[4.0]["vip_in_image_share"] >= 0.99
+
+
+def test_half_a_turn_away_the_orbit_keeps_going_the_way_it_went():
+    from controllers.mpc import _orbit_headings
+
+    # the drone 170 deg round from behind a VIP heading north; the VIP turns right (+)
+    start = 5.0 * np.array([math.cos(math.radians(-10.0)), math.sin(math.radians(-10.0)), 0.0])
+    inp = MpcProblemInput(
+        time_s=0.0, position_ned_m=start, velocity_ned_m_s=np.zeros(3), acceleration_ned_m_s2=np.zeros(3), yaw_rad=0.0,
+        yaw_rate_rad_s=0.0, vip_position_ned_m=np.zeros(3), vip_velocity_ned_m_s=np.array([1.2, 0.0, 0.0]), vip_heading_rad=0.0,
+        vip_height_m=1.7, target_distance_m=5.0, target_height_above_head_m=3.3, vip_turn_rate_rad_s=0.5, max_orbit_speed_m_s=4.0)
+    t_k = 0.1 * np.arange(1, 21)
+    psi = np.zeros(20)
+    heading0 = math.radians(170.0)  # the heading the drone is behind now
+    for previous, way in ((0.0, 1.0), (-1.0, -1.0), (1.0, 1.0)):
+        psi_k, rate_k, sign = _orbit_headings(inp, psi, np.zeros(20), t_k, previous)
+        assert sign == way
+        assert math.copysign(1.0, psi_k[-1] - heading0) == way  # swung that way round, at the orbit's rate
+        assert abs(rate_k[0]) == pytest.approx(4.0 / 5.0)
