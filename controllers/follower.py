@@ -94,8 +94,8 @@ class FollowerConfig:
     # Where the estimator tells turns from sway (clean fixes at 2 Hz or more), the MPC's reference
     # orbits round the VIP from the drone's bearing at most this fast (m/s along the circle; see
     # controllers.mpc._orbit_headings; None: straight behind).  PX4 walk, 10 Hz, with the turn
-    # detector: behind angle 20.2 / 108 -> 18.4 / 96 deg, minimum distance 3.36 -> 3.70 m, jerk RMS
-    # 0.52 -> 0.69 m/s^3.  Sparse or noisy fixes keep the plain reference (1 Hz: time back 6.4 -> 7.7 s).
+    # detector: behind angle 20.2 / 108 -> 18.2 / 96 deg, minimum distance 3.36 -> 3.70 m, jerk RMS
+    # 0.52 -> 0.68 m/s^3.  Sparse or noisy fixes keep the plain reference (1 Hz: time back 6.4 -> 7.7 s).
     orbit_speed_m_s: float | None = 4.0
     predict_speed_changes: bool = True  # carry the VIP's slowing / speeding up on for MpcConfig.max_predicted_speed_change_s
     # Distance kept in reserve against a stop not yet seen: this share of (VIP speed x the time a
