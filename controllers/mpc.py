@@ -481,7 +481,8 @@ class MpcFollower:
         state_ok = self._finite(inp.position_ned_m, inp.velocity_ned_m_s, inp.acceleration_ned_m_s2, inp.yaw_rad,
                                 inp.yaw_rate_rad_s, inp.time_s)
         vip_ok = self._finite(inp.vip_position_ned_m, inp.vip_velocity_ned_m_s, inp.vip_heading_rad, inp.vip_height_m,
-                              inp.target_distance_m, inp.target_height_above_head_m, inp.lateral_offset_m)
+                              inp.target_distance_m, inp.target_height_above_head_m, inp.lateral_offset_m,
+                              inp.vip_turn_rate_rad_s, inp.vip_speed_change_m_s2)
         if not state_ok:
             if self._last_result is None:
                 raise ValueError("MPC needs a finite vehicle state at least once; got NaN/inf")

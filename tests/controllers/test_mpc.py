@@ -9,7 +9,13 @@ import pytest
 
 from controllers.camera import CameraModel
 from controllers.geometry import VipModel, derive_band
-from controllers.mpc import KeepOutCircle, MpcConfig, MpcFollower, MpcProblemInput, predict_vip_path
+from controllers.mpc import (
+    KeepOutCircle,
+    MpcConfig,
+    MpcFollower,
+    MpcProblemInput,
+    predict_vip_path,
+)
 
 BAND = derive_band(CameraModel(), VipModel())
 TARGET = BAND.largest_margin_point()
@@ -122,6 +128,19 @@ def test_non_finite_vip_gives_a_finite_brake_command(mpc):
     for arr in (bad.positions_ned_m, bad.velocities_ned_m_s, bad.accelerations_ned_m_s2, bad.yaw_rad):
         assert np.all(np.isfinite(arr))
     assert np.linalg.norm(bad.velocities_ned_m_s[-1]) < np.linalg.norm(bad.velocities_ned_m_s[0])  # braking
+
+
+@pytest.mark.parametrize("field", ["vip_turn_rate_rad_s", "vip_speed_change_m_s2"])
+def test_a_non_finite_vip_turn_rate_or_speed_change_is_refused_too(mpc, field):
+    from dataclasses import replace
+
+    mpc.reset()
+    good = _input(0.0, [-5, 0, -5], [1, 0, 0], [0, 0, 0], 0.0, [0, 0, 0], [1, 0, 0], 0.0)
+    assert mpc.solve(good).status == "solved"
+    for value in (math.nan, math.inf):
+        bad = mpc.solve(replace(good, time_s=0.1, **{field: value}))  # reached OSQP as NaN bounds before
+        assert bad.status == "invalid_input"
+        assert all(np.all(np.isfinite(a)) for a in (bad.positions_ned_m, bad.velocities_ned_m_s, bad.accelerations_ned_m_s2))
 
 
 def test_non_finite_state_uses_the_last_plan_or_refuses(mpc):
