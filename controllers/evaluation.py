@@ -177,16 +177,15 @@ def run_closed_loop(
     if controller == "mpc":
         ctl = Follower(cfg, MotionLimits.from_px4(veh.params))
         target_d, target_h = ctl.target_distance_m, ctl.target_height_above_head_m + cfg.vip.height_m
-    elif controller == "pd":
+    elif controller in ("pd", "px4"):
         probe = Follower(cfg)  # for the same target choice
         target_d, target_h = probe.target_distance_m, probe.target_height_above_head_m + cfg.vip.height_m
-        ctl = PdFollower(target_d, target_h, cfg.vip.height_m)
-    elif controller == "px4":
-        from controllers.px4_follow_me import Px4FollowMeConfig, Px4FollowMeModel
+        if controller == "pd":
+            ctl = PdFollower(target_d, target_h, cfg.vip.height_m)
+        else:
+            from controllers.px4_follow_me import Px4FollowMeConfig, Px4FollowMeModel
 
-        probe = Follower(cfg)
-        target_d, target_h = probe.target_distance_m, probe.target_height_above_head_m + cfg.vip.height_m
-        ctl = Px4FollowMeModel(Px4FollowMeConfig(distance_m=target_d, height_m=target_h))
+            ctl = Px4FollowMeModel(Px4FollowMeConfig(distance_m=target_d, height_m=target_h))
     else:
         raise ValueError(f"controller must be 'mpc', 'pd' or 'px4', got {controller!r}")
     log = RunLog(controller, target_d, target_h)

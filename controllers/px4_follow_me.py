@@ -125,6 +125,11 @@ class _TargetEstimator:
         too_old = t_s - last_s > 2 * min_interval_s
         return bool(np.all(np.isfinite(value))) and old_enough and (changed or too_old)
 
+    @staticmethod
+    def _fusion_interval(t_s: float, last_s: float) -> float:
+        """Time since the last fusion, bounded as PX4 bounds it (1 ms ... 20 s; 20 s before any)."""
+        return min(20.0, max(1e-3, t_s - last_s)) if math.isfinite(last_s) else 20.0
+
     def fuse(self, t_s: float, position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray | None) -> None:
         pos = np.asarray(position_ned_m, dtype=float).reshape(3)
         vel = None if velocity_ned_m_s is None else np.asarray(velocity_ned_m_s, dtype=float).reshape(3)
@@ -138,7 +143,7 @@ class _TargetEstimator:
             self._last_pos_measurement, self._last_vel_measurement = pos.copy(), vel
         self._last_message_s = t_s
         if self._fusable(pos, self._last_pos_measurement, t_s, self._last_pos_fusion_s, _MIN_POSITION_FUSION_INTERVAL_S):
-            dt = min(20.0, max(1e-3, t_s - self._last_pos_fusion_s)) if math.isfinite(self._last_pos_fusion_s) else 20.0
+            dt = self._fusion_interval(t_s, self._last_pos_fusion_s)
             self._last_pos_fusion_s = t_s
             innovation = pos - self.pos
             self.pos = self.pos + self.g_p * innovation
@@ -147,7 +152,7 @@ class _TargetEstimator:
             self._last_pos_measurement = pos.copy()
         if vel is not None and np.all(np.isfinite(vel)) and self._fusable(
                 vel, self._last_vel_measurement, t_s, self._last_vel_fusion_s, _MIN_VELOCITY_FUSION_INTERVAL_S):
-            dt = min(20.0, max(1e-3, t_s - self._last_vel_fusion_s)) if math.isfinite(self._last_vel_fusion_s) else 20.0
+            dt = self._fusion_interval(t_s, self._last_vel_fusion_s)
             self._last_vel_fusion_s = t_s
             innovation = vel - self.vel
             self.vel = self.vel + self.g_v * innovation

@@ -341,8 +341,6 @@ class VipEstimator:
         dt = t_s - (self._heading_t if self._heading_t is not None else t_s)
         if dt <= 0.0:
             return
-        if self._fast_heading is None:
-            self._fast_heading, self._fast_rate = self._heading, 0.0
         direction = math.atan2(v[1], v[0])
         # noisier fixes -> a noisier velocity direction -> slower headings (the measured noise)
         extra = cfg.heading_time_constant_per_noise_s_m * self.measured_noise_m
@@ -373,13 +371,14 @@ class VipEstimator:
         cfg = self.config
         gap = math.remainder(self._fast_heading - self._heading, 2 * math.pi)
         threshold = max(math.radians(cfg.turn_detect_min_deg), cfg.turn_detect_sigmas * math.sqrt(self._jitter_var))
-        if not (walking and self.detects_turns):
+        learning = walking and self.detects_turns
+        if not learning:
             self._turning = False
         elif abs(gap) > threshold:
             self._turning = True
         elif self._turning and abs(gap) < 0.5 * threshold:
             self._turning = False  # the slow heading has caught up: the turn is over
-        if walking and self.detects_turns and not self._turning:
+        if learning and not self._turning:
             # the spread is learnt from gaps within 2 sigma; beyond, the start of a turn would teach
             # it to ignore that turn, so such gaps count as 2 sigma and at a tenth of the weight
             k = 1.0 - math.exp(-dt / cfg.jitter_time_constant_s)
