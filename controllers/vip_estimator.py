@@ -80,7 +80,9 @@ class VipEstimatorConfig:
     turn_detect_min_deg: float = 6.0
     turn_detect_max_noise_m: float = 0.2  # noisier fixes: their noise would pass the test
     turn_detect_max_fix_interval_s: float = 0.5  # sparser fixes: too few to tell a turn in time
-    turning_heading_time_constant_s: float = 0.1
+    # 0.07 s (was 0.1): the PX4 walk at 10 Hz, seeds 0-4, behind max 96-99 -> 93-98 deg, minimum
+    # distance 3.57-3.70 -> 3.61-3.76 m, jerk RMS 0.68-0.69 -> 0.68-0.70; 0.05 s and less: jerk 0.70+
+    turning_heading_time_constant_s: float = 0.07
     jitter_time_constant_s: float = 2.0
     turn_report_time_constant_s: float = 0.15  # the hand-over between the filters
     gate_sigma: float = 6.0

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from controllers import follow_cli
+from controllers.evaluation import PX4_FOLLOW_ME_10HZ
 from mission.cli import UserError
 
 pytestmark = pytest.mark.timeout(240)
@@ -54,7 +55,7 @@ class _TargetSender(threading.Thread):
         self.walker = Walker(legs, start_ned_m=np.array(start_ned, float), seed=7)
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{TARGET_PORT}", source_system=200)
         self.stop_evt = threading.Event()
-        self.truth: list[tuple] = []  # (monotonic, drone truth p, yaw, vip p, vip heading)
+        self.truth: list[tuple] = []  # (monotonic, drone truth p, yaw, vip p, vip heading, walk leg)
         self.walking_since: float | None = None
 
     def run(self) -> None:
@@ -76,27 +77,68 @@ class _TargetSender(threading.Thread):
             self.conn.mav.follow_target_send(int(now * 1000), 1, int(float(lat) * 1e7), int(float(lon) * 1e7),
                                              488.0, [nan] * 3, [nan] * 3, [1.0, nan, nan, nan], [nan] * 3, [nan] * 3, 0)
             if self.walking_since is not None:
-                self.truth.append((now, snap.position_ned_m.copy(), snap.yaw_rad, w.position_ned_m.copy(), w.heading_rad))
+                self.truth.append((now, snap.position_ned_m.copy(), snap.yaw_rad, w.position_ned_m.copy(), w.heading_rad,
+                                   w.leg_index))
+
+
+def _truth_figures(truth: list[tuple], t0: float, legs: list, target_d: float = 5.0, target_h: float = 5.0) -> dict:
+    """PX4 Follow-Me's figures from the mock's ground truth and the walker, after the first 10 s of walking."""
+    from sitl.walker import Turn
+
+    rows = [r for r in truth if r[0] - t0 > 10.0]
+    t = np.array([r[0] for r in rows])
+    dp = np.array([r[1] for r in rows])
+    yaw = np.array([r[2] for r in rows])
+    vp = np.array([r[3] for r in rows])
+    head = np.array([r[4] for r in rows])
+    leg = np.array([r[5] for r in rows])
+    rel = dp[:, :2] - vp[:, :2]
+    dist = np.linalg.norm(rel, axis=1)
+    behind = -np.stack([np.cos(head), np.sin(head)], axis=1)
+    ang = np.abs(np.degrees(np.arctan2(behind[:, 0] * rel[:, 1] - behind[:, 1] * rel[:, 0], np.sum(behind * rel, axis=1))))
+    yaw_err = np.abs(np.degrees([math.remainder(y - math.atan2(-r[1], -r[0]), 2 * math.pi) for y, r in zip(yaw, rel)]))
+    # time back within 0.5 m of the follow point (held 2 s) after the 90 deg turn starts
+    turn_leg = next(i for i, g in enumerate(legs) if isinstance(g, Turn) and abs(g.angle_deg) == 90.0)
+    fp_err = np.linalg.norm(dp[:, :2] - (vp[:, :2] + target_d * behind), axis=1)
+    i0 = int(np.flatnonzero(leg == turn_leg)[0])
+    back = next((t[i] - t[i0] for i in range(i0, len(t)) if (fp_err[(t >= t[i]) & (t <= t[i] + 2.0)] < 0.5).all()
+                 and t[-1] > t[i] + 2.0), float("inf"))
+    return {"samples": len(rows), "distance_rms_m": float(np.sqrt(np.mean((dist - target_d) ** 2))),
+            "distance_min_m": float(dist.min()), "distance_max_m": float(dist.max()),
+            "height_rms_m": float(np.sqrt(np.mean((-dp[:, 2] - target_h) ** 2))),
+            "behind_angle_rms_deg": float(np.sqrt(np.mean(ang**2))), "behind_angle_max_deg": float(ang.max()),
+            "yaw_error_rms_deg": float(np.sqrt(np.mean(yaw_err**2))), "yaw_error_max_deg": float(yaw_err.max()),
+            "time_back_after_turn_s": float(back)}
 
 
 @pytest.mark.slow
-def test_follow_flies_the_walk_and_reports_the_px4_figures(tmp_path, capsys):
+def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
+    """The walk PX4 Follow-Me was measured on (90 deg turn, stop, restart, U-turn; ~86 s), flown by
+    the command over real MAVLink/UDP against PX4's 10 Hz column (px4-facts.md, last section).
+
+    Measured here (two runs): distance RMS 0.38-0.39 m, max 6.11 m, height RMS 0.30 m, yaw
+    2.3 / 10.4-10.5 deg, setpoint jerk peak 2.48-2.50 m/s^3: beaten with a margin the wall-clock run
+    keeps, so asserted against PX4's figures.  The behind angle (18.0-18.2 / 96-97 deg against
+    19 / 98), the minimum distance (3.58-3.64 against 3.6 m), the jerk RMS (0.68 against 0.7) and the
+    time back (6.97-7.06 against 7.4 s) are within a few per cent of PX4's either way and move by as
+    much between runs (the in-process bench compares them exactly, seed by seed), so they are held to
+    10 % of PX4's.
+    """
     from mission.geodesy import LocalFrame
     from sitl import MockAutopilot, SitlConfig
     from sitl.px4_modes import FlightMode as Px4Mode
-    from sitl.walker import Stop, Turn, Walk
+    from sitl.walker import px4_followme_walk
 
     # a speed limit other than PX4's default (12 m/s): the command must read it from the autopilot
     ap = MockAutopilot(SitlConfig(instance=INSTANCE, params={"MPC_XY_VEL_MAX": 8.0})).start()
-    legs = [Walk(12.0, 1.3), Turn(90.0, 45.0, 1.2), Walk(8.0, 1.3), Stop(4.0), Walk(6.0, 1.2),
-            Turn(180.0, 60.0, 0.6), Walk(8.0, 1.3)]
+    legs = px4_followme_walk()
     home = SitlConfig().home
     sender = _TargetSender(ap, LocalFrame(*home), legs, start_ned=(6.0, 0.0, 0.0))
     sender.start()
     report = tmp_path / "follow.json"
     try:
         rc = follow_cli.run(_args(connect=f"udpin://0.0.0.0:{14540 + INSTANCE}", target=f"udpin://0.0.0.0:{TARGET_PORT}",
-                                  distance_m=5.0, height_m=5.0, duration_s=58.0, report=str(report)))
+                                  distance_m=5.0, height_m=5.0, duration_s=95.0, report=str(report)))
         assert rc == 0
         time.sleep(1.0)
         assert ap.snapshot().mode == Px4Mode.LOITER  # Hold afterwards
@@ -112,28 +154,25 @@ def test_follow_flies_the_walk_and_reports_the_px4_figures(tmp_path, capsys):
     assert figures["autopilot_limits"]["MPC_XY_VEL_MAX"] == 8.0
     assert figures["autopilot_limits"]["MPC_JERK_AUTO"] == 4.0
     assert "autopilot limits: MPC_XY_VEL_MAX 8," in out
-    assert figures["setpoint_jerk_peak_m_s3"] < 2.8  # PX4 Follow-Me: 2.8 m/s^3 at 10 Hz
     # the mock flies SIH's drag (1 m/s^2 per m/s); its reported position wanders (+-0.15 m, 4 s) while
-    # its controller tracks the truth, which the law partly reads as lag: learnt 1.3-1.6 here, 1.12
+    # its controller tracks the truth, which the law partly reads as lag: learnt 1.0-1.6 here, 1.12
     # with the wander off (the recorded SIH flights wander too: +-0.3 m, truth and estimate together)
     assert 0.6 < figures["drag_coefficient_1_s"] < 1.9
-    # ground truth from the mock, after the first 10 s of walking
-    t0 = sender.walking_since
-    rows = [r for r in sender.truth if r[0] - t0 > 10.0]
-    assert len(rows) > 300
-    dp = np.array([r[1] for r in rows])
-    vp = np.array([r[3] for r in rows])
-    dist = np.linalg.norm(dp[:, :2] - vp[:, :2], axis=1)
-    height = -dp[:, 2] - 0.0
-    yaw = np.array([r[2] for r in rows])
-    rel = vp[:, :2] - dp[:, :2]
-    yaw_err = np.abs(np.degrees([math.remainder(y - math.atan2(r[1], r[0]), 2 * math.pi) for y, r in zip(yaw, rel)]))
-    truth = {"distance_rms_m": float(np.sqrt(np.mean((dist - 5.0) ** 2))), "distance_min_m": float(dist.min()),
-             "distance_max_m": float(dist.max()), "height_rms_m": float(np.sqrt(np.mean((height - 5.0) ** 2))),
-             "yaw_error_rms_deg": float(np.sqrt(np.mean(yaw_err**2))), "yaw_error_max_deg": float(yaw_err.max())}
+    assert sender.walking_since is not None
+    truth = _truth_figures(sender.truth, sender.walking_since, legs)
     print("\nbuddydrone follow vs mock autopilot, ground truth after 10 s:", json.dumps({k: round(v, 2) for k, v in truth.items()}))
     print("command's own report:", json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in figures.items()}))
-    assert dist.min() > 2.5  # never close to the walker (PX4: passes within ~1 m on activation)
-    assert truth["height_rms_m"] < 0.8  # PX4 Follow-Me: 0.80-0.89 m
-    # the yaw led by PX4's yaw lag (no yaw rate goes through MAVSDK's offboard): PX4 Follow-Me 6.5 / 20 deg
-    assert truth["yaw_error_rms_deg"] < 6.5 and truth["yaw_error_max_deg"] < 20.0
+    assert truth["samples"] > 700  # the whole walk, at the sender's 10 Hz
+    px4 = PX4_FOLLOW_ME_10HZ
+    assert truth["distance_rms_m"] < px4["distance_rms_m"]
+    assert truth["distance_max_m"] < px4["distance_max_m"]
+    assert truth["height_rms_m"] < px4["height_rms_m"]
+    # the yaw led by PX4's yaw lag (no yaw rate goes through MAVSDK's offboard)
+    assert truth["yaw_error_rms_deg"] < px4["yaw_error_rms_deg"] and truth["yaw_error_max_deg"] < px4["yaw_error_max_deg"]
+    assert figures["setpoint_jerk_peak_m_s3"] < px4["jerk_peak_m_s3"]
+    # within 10 % of PX4's (see the docstring); never close to the walker (PX4 passes within ~1 m on activation)
+    assert truth["behind_angle_rms_deg"] < 1.1 * px4["behind_angle_rms_deg"]
+    assert truth["behind_angle_max_deg"] < 1.1 * px4["behind_angle_max_deg"]
+    assert truth["distance_min_m"] > 0.9 * px4["distance_min_m"]
+    assert figures["setpoint_jerk_rms_m_s3"] < 1.1 * px4["jerk_rms_m_s3"]
+    assert truth["time_back_after_turn_s"] < 1.1 * px4["time_back_after_turn_s"]
