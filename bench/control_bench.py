@@ -126,21 +126,31 @@ def main(argv: list[str] | None = None) -> int:
 
     jobs = [(f"mpc_osqp_warm_N{n}", {"horizon": n}) for n in (10, 20, 40)]
     jobs += [("mpc_osqp_cold_N20", {"horizon": 20, "cold": True}), ("mpc_proxqp_warm_N20", {"horizon": 20, "solver": "proxqp"})]
+    # on a shared 2-core machine one run's median moves by 30 % with the load: N=20 is timed three
+    # times and judged on the middle run
+    jobs += [(f"mpc_osqp_warm_N20_repeat{i}", {"horizon": 20}) for i in (2, 3)]
     for name, kw in tqdm(jobs, desc="MPC solve times", unit="config"):
         results[name] = mpc_solve_times(walk_s=walk_s, **kw)
     results["ruckig_step_us"] = ruckig_step_times(5000 if args.quick else 20000)
     results["follower_step_ms"] = follower_step_times(15.0 if args.quick else 60.0)
 
     print("\nMPC solve time (ms), PX4 Follow-Me walk, 10 Hz, warm-started OSQP unless named:")
-    print(f"{'config':24s}{'median':>9s}{'p99':>9s}{'max':>9s}{'solves':>8s}  statuses")
+    print(f"{'config':28s}{'median':>9s}{'p99':>9s}{'max':>9s}{'solves':>8s}  statuses")
     for name, _kw in jobs:
         r = results[name]
-        print(f"{name:24s}{r['median']:9.2f}{r['p99']:9.2f}{r['max']:9.2f}{r['n']:8d}  {r['statuses']}")
+        print(f"{name:28s}{r['median']:9.2f}{r['p99']:9.2f}{r['max']:9.2f}{r['n']:8d}  {r['statuses']}")
     w20 = results["mpc_osqp_warm_N20"]
     print(f"ratio cold/warm (N=20, median): {results['mpc_osqp_cold_N20']['median'] / w20['median']:.2f}x;"
           f" proxqp/osqp: {results['mpc_proxqp_warm_N20']['median'] / w20['median']:.2f}x")
-    target_ok = w20["median"] < 5.0 and w20["p99"] < 15.0
-    print(f"target at N=20 (median < 5 ms, p99 < 15 ms): {'met' if target_ok else 'NOT met'}")
+    repeats = [results[n] for n in ("mpc_osqp_warm_N20", "mpc_osqp_warm_N20_repeat2", "mpc_osqp_warm_N20_repeat3")]
+    medians = sorted(r["median"] for r in repeats)
+    p99s = sorted(r["p99"] for r in repeats)
+    results["mpc_osqp_warm_N20_over_repeats"] = {"median_of_medians": medians[1], "median_of_p99s": p99s[1],
+                                                  "medians": medians, "p99s": p99s}
+    print(f"N=20 warm, three runs: medians {' / '.join(f'{m:.2f}' for m in medians)} ms, "
+          f"p99 {' / '.join(f'{q:.2f}' for q in p99s)} ms")
+    target_ok = medians[1] < 5.0 and p99s[1] < 15.0
+    print(f"target at N=20 (middle run's median < 5 ms, p99 < 15 ms): {'met' if target_ok else 'NOT met'}")
     r = results["ruckig_step_us"]
     print(f"Ruckig step (xyz + yaw): median {r['median']:.1f} us, p99 {r['p99']:.1f} us")
     r = results["follower_step_ms"]
