@@ -257,6 +257,26 @@ def test_noisy_fixes_do_not_pass_into_the_motion():
     assert m["vip_in_image_share"] >= 0.85
 
 
+def test_a_standing_walker_seen_through_noisy_fixes_does_not_drag_the_drone_around():
+    """PX4 Follow-Me with 1 m of target noise "drifts at ~1 m/s while the walker stands still"
+    (px4-facts.md); its model here, on the same fixes, flies 2.0-2.4 m/s on average.  Ours: 0.42-0.58
+    m/s on seeds 0-3 (the filter's position still wanders by ~0.4 m with 10 Hz fixes of 1 m noise)."""
+    legs = [Walk(20.0, 1.3), Stop(20.0), Walk(5.0, 1.3)]
+    cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
+    speeds = {}
+    for kind in ("mpc", "px4"):
+        log = run_closed_loop(kind, legs, seed=0, vip_rate_hz=10.0, vip_noise_m=1.0, config=cfg)
+        leg = np.array([i for i, _kind in log.vip_leg])
+        t_stop = log.t[np.flatnonzero(leg == 1)[0]]
+        standing = (leg == 1) & (log.t > t_stop + 3.0)  # the stop has been seen
+        speeds[kind] = float(np.mean(np.linalg.norm(log.drone_v[standing, :2], axis=1)))
+        if kind == "mpc":
+            dist = np.linalg.norm(log.drone_p[standing, :2] - log.vip_p[standing, :2], axis=1)
+            assert 3.5 < dist.min() and dist.max() < 6.5
+    print("\nmean drone speed while the walker stands, 1 m noise:", {k: round(v, 2) for k, v in speeds.items()})
+    assert speeds["mpc"] < 0.7 and speeds["mpc"] < 0.4 * speeds["px4"]
+
+
 def test_timing_jitter_of_a_real_loop_does_not_disturb_the_stream():
     """A real offboard loop calls step() a few ms early or late; the plan is sampled on the
     stream's own clock, so the stream stays the plan (jerk within the cap) and the drone follows."""
