@@ -58,7 +58,7 @@ def test_a_turn_is_seen_within_a_second_and_followed_closer():
         t_end = next(r[0] for r in rows if r[1] >= math.radians(90.0) - 1e-6)
         if sigmas > 0:
             t_seen = next(r[0] for r in rows if r[3])
-            assert t_turn < t_seen < t_turn + 0.8  # 0.6 s here: the velocity lags, and the gap must pass 6 deg
+            assert t_turn < t_seen < t_turn + 0.8  # 0.52 s here: the velocity lags, and the gap must pass 6 deg
         end = next(r for r in rows if r[0] >= t_end)
         lag_at_end[sigmas] = abs(math.degrees(math.remainder(end[1] - end[2].heading_rad, 2 * math.pi)))
     assert lag_at_end[3.0] < lag_at_end[0.0] - 10.0
