@@ -68,6 +68,12 @@ class VipEstimatorConfig:
     walking_speed_sigmas: float = 1.5  # the speed must also exceed this many std of the velocity estimate
     max_heading_rate_rad_s: float = math.radians(90.0)
     heading_time_constant_s: float = 0.3
+    # Fixes a second apart: a chord spans about a whole gait cycle, so the sway is averaged out
+    # before the filter sees it and the filter's lag is all cost (1 Hz PX4 walk, seeds 0-1: behind
+    # 22.4 / 121 -> 21.6 / 118 deg, minimum distance 3.37-3.45 -> 3.43-3.50 m, time back
+    # 6.4 -> 5.7 s, jerk unchanged; 0.15 s and 0.25 s do worse).  Used for fixes sparser than
+    # turn_detect_max_fix_interval_s.
+    sparse_heading_time_constant_s: float = 0.2
     heading_time_constant_per_noise_s_m: float = 0.5  # added per metre of measured fix noise
     stopped_turn_rate_time_constant_s: float = 0.2
     # Turns told from the gait's sway (clean fixes at 2 Hz or more, a tracker's): a second, fast
@@ -346,8 +352,10 @@ class VipEstimator:
         direction = math.atan2(v[1], v[0])
         # noisier fixes -> a noisier velocity direction -> slower headings (the measured noise)
         extra = cfg.heading_time_constant_per_noise_s_m * self.measured_noise_m
+        sparse = self.fix_interval_s > cfg.turn_detect_max_fix_interval_s
+        tau = cfg.sparse_heading_time_constant_s if sparse else cfg.heading_time_constant_s
         self._heading, self._turn_rate = self._follow_direction(
-            self._heading, self._turn_rate, direction, walking, dt, 1.0 / (cfg.heading_time_constant_s + extra))
+            self._heading, self._turn_rate, direction, walking, dt, 1.0 / (tau + extra))
         self._fast_heading, self._fast_rate = self._follow_direction(
             self._fast_heading, self._fast_rate, direction, walking, dt, 1.0 / (cfg.turning_heading_time_constant_s + extra))
         self._heading_t = t_s
