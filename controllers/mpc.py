@@ -217,6 +217,28 @@ def predict_vip_path(position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray, h
     return pos, vel, heading_rad + turn
 
 
+def _rollout_matrices(n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The horizon's states as linear maps of the start state and the inputs (triple integrator per
+    axis, double integrator in yaw): states[1:] = P x0 + G u, flattened step by step."""
+    nx, nu = 11, 4
+    a = np.eye(nx)
+    b = np.zeros((nx, nu))
+    for i in range(3):
+        a[i, 3 + i], a[i, 6 + i], a[3 + i, 6 + i] = dt, dt**2 / 2, dt
+        b[i, i], b[3 + i, i], b[6 + i, i] = dt**3 / 6, dt**2 / 2, dt
+    a[9, 10] = dt
+    b[9, 3], b[10, 3] = dt**2 / 2, dt
+    powers = [np.eye(nx)]
+    for _ in range(n):
+        powers.append(a @ powers[-1])
+    p_x0 = np.vstack(powers[1:])
+    g_u = np.zeros((n * nx, n * nu))
+    for k in range(n):
+        for i in range(k + 1):
+            g_u[k * nx:(k + 1) * nx, i * nu:(i + 1) * nu] = powers[k - i] @ b
+    return p_x0, g_u
+
+
 def _orbit_headings(inp: MpcProblemInput, psi_k: np.ndarray, rate_k: np.ndarray, t_k: np.ndarray,
                     previous_sign: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
     """The reference's headings and rates when the drone is round the VIP from "behind": an orbit.
@@ -274,6 +296,7 @@ class MpcFollower:
         dt = cfg.step_s
         nx, nu = 11, 4
         self._nx, self._nu, self._n = nx, nu, n
+        self._rollout_x0, self._rollout_u = _rollout_matrices(n, dt)
 
         # --- parameters -----------------------------------------------------------
         x0 = ca.SX.sym("x0", nx)
@@ -603,21 +626,16 @@ class MpcFollower:
     def _exact_rollout(self, x0: np.ndarray, us: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Clip the inputs into their hard bounds (OSQP meets them only to its tolerance) and
         re-integrate the model, so the plan is exactly dynamically consistent and within limits."""
-        cfg, dt = self.config, self.config.step_s
+        cfg = self.config
         us = us.copy()
         us[:, 0:2] = _clip_norm(us[:, 0:2], cfg.max_jerk_xy_m_s3)
         us[:, 2] = np.clip(us[:, 2], -cfg.max_jerk_z_m_s3, cfg.max_jerk_z_m_s3)
         us[:, 3] = np.clip(us[:, 3], -cfg.max_yaw_accel_rad_s2, cfg.max_yaw_accel_rad_s2)
+        # the model is linear: the whole horizon at once, x_{k+1} = A^(k+1) x0 + sum_i A^(k-i) B u_i
+        # (the same arithmetic as stepping it, 20 small numpy steps cost 0.4 ms of a 5 ms solve)
         xs = np.empty((len(us) + 1, len(x0)))
         xs[0] = x0
-        for k, u in enumerate(us):
-            p, v, a, yaw, yr = xs[k, 0:3], xs[k, 3:6], xs[k, 6:9], xs[k, 9], xs[k, 10]
-            j, ya = u[0:3], u[3]
-            xs[k + 1, 0:3] = p + v * dt + a * dt**2 / 2 + j * dt**3 / 6
-            xs[k + 1, 3:6] = v + a * dt + j * dt**2 / 2
-            xs[k + 1, 6:9] = a + j * dt
-            xs[k + 1, 9] = yaw + yr * dt + ya * dt**2 / 2
-            xs[k + 1, 10] = yr + ya * dt
+        xs[1:] = (self._rollout_x0 @ x0 + self._rollout_u @ us.ravel()).reshape(len(us), len(x0))
         return xs, us
 
     def _shifted_warm_start(self, x0: np.ndarray) -> np.ndarray:
