@@ -217,17 +217,24 @@ def predict_vip_path(position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray, h
     return pos, vel, heading_rad + turn
 
 
-def _rollout_matrices(n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """The horizon's states as linear maps of the start state and the inputs (triple integrator per
-    axis, double integrator in yaw): states[1:] = P x0 + G u, flattened step by step."""
-    nx, nu = 11, 4
-    a = np.eye(nx)
-    b = np.zeros((nx, nu))
+def _step_matrices(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The plan's model over one step, x+ = A x + B u (exact ZOH: triple integrator in xyz with
+    jerk input, double integrator in yaw with yaw-acceleration input); state p, v, a, yaw, yaw rate."""
+    a = np.eye(11)
+    b = np.zeros((11, 4))
     for i in range(3):
         a[i, 3 + i], a[i, 6 + i], a[3 + i, 6 + i] = dt, dt**2 / 2, dt
         b[i, i], b[3 + i, i], b[6 + i, i] = dt**3 / 6, dt**2 / 2, dt
     a[9, 10] = dt
     b[9, 3], b[10, 3] = dt**2 / 2, dt
+    return a, b
+
+
+def _rollout_matrices(n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The horizon's states as linear maps of the start state and the inputs (_step_matrices):
+    states[1:] = P x0 + G u, flattened step by step."""
+    a, b = _step_matrices(dt)
+    nx, nu = b.shape
     powers = [np.eye(nx)]
     for _ in range(n):
         powers.append(a @ powers[-1])
@@ -338,12 +345,11 @@ class MpcFollower:
             self._slack_slices[name] = slice(offset, offset + int(sym.numel()))
             offset += int(sym.numel())
 
-        # --- dynamics (exact ZOH: triple integrator in xyz, double in yaw) ------------------
+        # --- dynamics (_step_matrices, with only their nonzeros as structure) ------------------
+        a_step, b_step = (ca.sparsify(ca.DM(m)) for m in _step_matrices(dt))
+
         def f(x: ca.SX, u: ca.SX) -> ca.SX:
-            p, v, a, yaw, yr = x[0:3], x[3:6], x[6:9], x[9], x[10]
-            j, ya = u[0:3], u[3]
-            return ca.vertcat(p + v * dt + a * dt**2 / 2 + j * dt**3 / 6, v + a * dt + j * dt**2 / 2, a + j * dt,
-                              yaw + yr * dt + 0.5 * ya * dt * dt, yr + ya * dt)
+            return ca.mtimes(a_step, x) + ca.mtimes(b_step, u)
 
         g_eq, g_ineq, lb_ineq, ub_ineq = [], [], [], []
         cost = 0
