@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import threading
 import time
 
@@ -55,7 +54,7 @@ class _TargetSender(threading.Thread):
         self.walker = Walker(legs, start_ned_m=np.array(start_ned, float), seed=7)
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{TARGET_PORT}", source_system=200)
         self.stop_evt = threading.Event()
-        self.truth: list[tuple] = []  # (monotonic, drone truth p, yaw, vip p, vip heading, walk leg)
+        self.truth: list[tuple] = []  # (monotonic, drone truth p, v, yaw, vip p, v, heading, (walk leg, kind))
         self.walking_since: float | None = None
 
     def run(self) -> None:
@@ -77,38 +76,25 @@ class _TargetSender(threading.Thread):
             self.conn.mav.follow_target_send(int(now * 1000), 1, int(float(lat) * 1e7), int(float(lon) * 1e7),
                                              488.0, [nan] * 3, [nan] * 3, [1.0, nan, nan, nan], [nan] * 3, [nan] * 3, 0)
             if self.walking_since is not None:
-                self.truth.append((now, snap.position_ned_m.copy(), snap.yaw_rad, w.position_ned_m.copy(), w.heading_rad,
-                                   w.leg_index))
+                self.truth.append((now, snap.position_ned_m.copy(), snap.velocity_ned_m_s.copy(), snap.yaw_rad,
+                                   w.position_ned_m.copy(), w.velocity_ned_m_s.copy(), w.heading_rad, (w.leg_index, w.leg_kind)))
 
 
 def _truth_figures(truth: list[tuple], t0: float, legs: list, target_d: float = 5.0, target_h: float = 5.0) -> dict:
-    """PX4 Follow-Me's figures from the mock's ground truth and the walker, after the first 10 s of walking."""
-    from sitl.walker import Turn
+    """PX4 Follow-Me's figures from the mock's ground truth and the walker, after the first 10 s of
+    walking, by the bench's own definitions (``controllers.evaluation.follow_metrics``).  The truth
+    carries no acceleration, so its jerk figures are NaN: the command's report gives the jerk."""
+    from controllers.evaluation import RunLog, follow_metrics
+    from controllers.follower import FollowerConfig
 
-    rows = [r for r in truth if r[0] - t0 > 10.0]
-    t = np.array([r[0] for r in rows])
-    dp = np.array([r[1] for r in rows])
-    yaw = np.array([r[2] for r in rows])
-    vp = np.array([r[3] for r in rows])
-    head = np.array([r[4] for r in rows])
-    leg = np.array([r[5] for r in rows])
-    rel = dp[:, :2] - vp[:, :2]
-    dist = np.linalg.norm(rel, axis=1)
-    behind = -np.stack([np.cos(head), np.sin(head)], axis=1)
-    ang = np.abs(np.degrees(np.arctan2(behind[:, 0] * rel[:, 1] - behind[:, 1] * rel[:, 0], np.sum(behind * rel, axis=1))))
-    yaw_err = np.abs(np.degrees([math.remainder(y - math.atan2(-r[1], -r[0]), 2 * math.pi) for y, r in zip(yaw, rel)]))
-    # time back within 0.5 m of the follow point (held 2 s) after the 90 deg turn starts
-    turn_leg = next(i for i, g in enumerate(legs) if isinstance(g, Turn) and abs(g.angle_deg) == 90.0)
-    fp_err = np.linalg.norm(dp[:, :2] - (vp[:, :2] + target_d * behind), axis=1)
-    i0 = int(np.flatnonzero(leg == turn_leg)[0])
-    back = next((t[i] - t[i0] for i in range(i0, len(t)) if (fp_err[(t >= t[i]) & (t <= t[i] + 2.0)] < 0.5).all()
-                 and t[-1] > t[i] + 2.0), float("inf"))
-    return {"samples": len(rows), "distance_rms_m": float(np.sqrt(np.mean((dist - target_d) ** 2))),
-            "distance_min_m": float(dist.min()), "distance_max_m": float(dist.max()),
-            "height_rms_m": float(np.sqrt(np.mean((-dp[:, 2] - target_h) ** 2))),
-            "behind_angle_rms_deg": float(np.sqrt(np.mean(ang**2))), "behind_angle_max_deg": float(ang.max()),
-            "yaw_error_rms_deg": float(np.sqrt(np.mean(yaw_err**2))), "yaw_error_max_deg": float(yaw_err.max()),
-            "time_back_after_turn_s": float(back)}
+    log = RunLog("follow", target_d, target_h, t=np.array([r[0] - t0 for r in truth]),
+                 drone_p=np.array([r[1] for r in truth]), drone_v=np.array([r[2] for r in truth]),
+                 drone_a=np.full((len(truth), 3), np.nan), drone_yaw=np.array([r[3] for r in truth]),
+                 vip_p=np.array([r[4] for r in truth]), vip_v=np.array([r[5] for r in truth]),
+                 vip_heading=np.array([r[6] for r in truth]), vip_leg=[r[7] for r in truth])
+    figures = follow_metrics(log, legs, settle_s=10.0, config=FollowerConfig(target_distance_m=target_d, target_height_m=target_h))
+    figures["samples"] = int(np.sum(log.t >= 10.0))
+    return figures
 
 
 @pytest.mark.slow
