@@ -192,10 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     rows["px4 10 Hz 1 m noise"] = PX4_FOLLOW_ME_NOISY
     results["closed_loop"] = rows
     keys = list(PX4_FOLLOW_ME_10HZ) + ["in_band_share", "vip_in_image_share", "min_horizontal_clearance_m"]
-    px4_names = ["px4 follow-me 10 Hz", "px4 follow-me 1 Hz", "px4 10 Hz 1 m noise"]
+    # the PX4 model's runs on the same walk, then the table's columns
+    px4_names = [*same_walk.values(), "px4 follow-me 10 Hz", "px4 follow-me 1 Hz", "px4 10 Hz 1 m noise"]
     with_vel = [name for name, *_rest, vel_noise, _ref in runs if vel_noise is not None]
     positions_only = [name for name, _cfg, kind, *_rest, vel_noise, _ref in runs if vel_noise is None and kind != "px4"]
-    px4_names = list(same_walk.values()) + px4_names
     for title, names in (("positions only", positions_only), ("fixes with the velocity", with_vel)):
         print(f"\nClosed loop on the PX4 Follow-Me walk, {title} (figures after 10 s; PX4 columns from px4-facts.md):")
         print(f"{'figure':28s}" + "".join(f"{n:>21s}" for n in names + px4_names))

@@ -352,8 +352,7 @@ class VipEstimator:
         direction = math.atan2(v[1], v[0])
         # noisier fixes -> a noisier velocity direction -> slower headings (the measured noise)
         extra = cfg.heading_time_constant_per_noise_s_m * self.measured_noise_m
-        sparse = self.fix_interval_s > cfg.turn_detect_max_fix_interval_s
-        tau = cfg.sparse_heading_time_constant_s if sparse else cfg.heading_time_constant_s
+        tau = cfg.sparse_heading_time_constant_s if self._sparse_fixes else cfg.heading_time_constant_s
         self._heading, self._turn_rate = self._follow_direction(
             self._heading, self._turn_rate, direction, walking, dt, 1.0 / (tau + extra))
         self._fast_heading, self._fast_rate = self._follow_direction(
@@ -400,11 +399,16 @@ class VipEstimator:
         self._turn_share += k * ((1.0 if self._turning else 0.0) - self._turn_share)
 
     @property
+    def _sparse_fixes(self) -> bool:
+        """Fixes further apart than turn_detect_max_fix_interval_s (sparser than 2 Hz, e.g. 1 Hz)."""
+        return self.fix_interval_s > self.config.turn_detect_max_fix_interval_s
+
+    @property
     def detects_turns(self) -> bool:
         """Whether turns are told from sway here: clean fixes at 2 Hz or more (VipEstimatorConfig)."""
         cfg = self.config
         return (cfg.turn_detect_sigmas > 0 and self.measured_noise_m <= cfg.turn_detect_max_noise_m
-                and 0.0 < self.fix_interval_s <= cfg.turn_detect_max_fix_interval_s)
+                and self.fix_interval_s > 0.0 and not self._sparse_fixes)
 
     @property
     def turning(self) -> bool:
@@ -415,9 +419,10 @@ class VipEstimator:
         """The heading (slow, handing over to fast in a turn) and turn rate the estimate carries."""
         if self._heading is None:
             return None, 0.0
-        fast = self._heading if self._fast_heading is None else self._fast_heading
+        # the fast filter starts wherever the slow one does, so it is set whenever the slow one is
         share = self._turn_share
-        heading = math.remainder(self._heading + share * math.remainder(fast - self._heading, 2 * math.pi), 2 * math.pi)
+        gap = math.remainder(self._fast_heading - self._heading, 2 * math.pi)
+        heading = math.remainder(self._heading + share * gap, 2 * math.pi)
         # where turns are detected the slow filter's rate is the sway's and is not reported
         slow_rate = 0.0 if self.detects_turns else self._turn_rate
         return heading, share * self._fast_rate + (1.0 - share) * slow_rate
