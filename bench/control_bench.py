@@ -114,6 +114,40 @@ def follower_step_times(seconds: float = 60.0) -> dict:
     return _stats(times, 1e3)
 
 
+def fix_phase_sweep(legs: list, config: FollowerConfig, phases: int = 10) -> dict:
+    """The 1 Hz column at ``phases`` phases of the fixes against the walk (run_closed_loop's fix_phase_s).
+
+    Why: at 1 Hz the figures hang on how far into a turn the first fix that shows it comes
+    (a live FOLLOW_TARGET stream has any phase); one phase alone flatters or wrongs a follower.
+    Our follower and the PX4 model fly the same phases; each is counted against PX4's 1 Hz column.
+    """
+    out: dict = {}
+    for kind in ("mpc", "px4"):
+        per_phase = []
+        for i in tqdm(range(phases), desc=f"1 Hz fix phases ({kind})", unit="run"):
+            phase = i / phases
+            m = follow_metrics(run_closed_loop(kind, legs, seed=0, config=config, vip_rate_hz=1.0, fix_phase_s=phase),
+                               legs, config=config)
+            lost = [k for k in PX4_FOLLOW_ME_1HZ if k != "height_rms_m" and not _beats(m[k], PX4_FOLLOW_ME_1HZ[k], k)]
+            per_phase.append({"phase_s": phase, "figures": m, "lost": lost})
+        out[kind] = per_phase
+    print(f"\n1 Hz column over {phases} fix phases (PX4 walk; figures beaten of PX4's 10, the height left out as the model has none):")
+    print(f"{'figure':28s}{'mpc median':>12s}{'mpc worst':>11s}{'model median':>14s}{'model worst':>13s}{'PX4 table':>11s}")
+    for k in PX4_FOLLOW_ME_1HZ:
+        if k == "height_rms_m":
+            continue
+        worst = min if k == "distance_min_m" else max
+        cells = []
+        for kind in ("mpc", "px4"):
+            values = [r["figures"][k] for r in out[kind]]
+            cells += [float(np.median(values)), worst(values)]
+        print(f"{k:28s}{cells[0]:12.2f}{cells[1]:11.2f}{cells[2]:14.2f}{cells[3]:13.2f}{PX4_FOLLOW_ME_1HZ[k]:11.2f}")
+    for kind, label in (("mpc", "mpc 5m/5m 1 Hz"), ("px4", "px4 model 1 Hz")):
+        won = [10 - len(r["lost"]) for r in out[kind]]
+        print(f"{label}: beats PX4's 1 Hz column on {' / '.join(map(str, won))} of 10 figures (phases 0 .. {(phases - 1) / phases:g} s)")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="/tmp/buddydrone-control-bench", help="folder for JSON and PNG results")
@@ -217,6 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         results["losses_to_px4_model_same_walk"][name] = lost
         print(f"{name} vs {model} (same walk): beats it on {len(figures) - len(lost)} of {len(figures)} figures"
               + (f"; not on {', '.join(lost)}" if lost else ""))
+    results["fix_phase_sweep_1hz"] = fix_phase_sweep(legs, px4, phases=5 if args.quick else 10)
     shown = [logs[0], logs[1], next(log for log in logs if log.name == "px4 model 10 Hz")]
     plot_runs(shown, [rows[log.name] for log in shown], str(out / "closed_loop.png"),
               "MPC follower vs PD baseline and the PX4 Follow-Me model, PX4 Follow-Me walk, 5 m / 5 m, 10 Hz")

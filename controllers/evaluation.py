@@ -151,6 +151,7 @@ def run_closed_loop(
     fix_std_m: float | None = None,
     autopilot_params: dict[str, float] | None = None,
     fix_velocity_noise_m_s: float | None = None,
+    fix_phase_s: float = 0.0,
 ) -> RunLog:
     """Fly one walk in simulated time with ``controller`` = "mpc" or "pd".
 
@@ -163,6 +164,9 @@ def run_closed_loop(
     the walker's velocity plus that much noise (std, horizontal), as FOLLOW_TARGET does
     with its velocity bit set (QGroundControl from a phone that reports its ground speed;
     MAVSDK's follow_me sets only the position bit).
+    ``fix_phase_s``: the fixes' phase against the walk: the first fix comes at 0, the second at
+    ``fix_phase_s`` (in (0, 1/rate); 0: at 1/rate), then every 1/rate.  At 1 Hz it decides how
+    far into a turn the first fix that shows it comes (a live FOLLOW_TARGET stream has any phase).
     """
     from sitl.px4_params import ParameterStore
     from sitl.simulated_vehicle import SimulatedVehicle, TrajectorySetpoint
@@ -205,7 +209,7 @@ def run_closed_loop(
         if end_time is not None and t >= end_time:
             break
         if t >= next_fix - 1e-9:
-            next_fix = t + 1.0 / vip_rate_hz
+            next_fix = fix_phase_s if t == 0.0 and 0.0 < fix_phase_s < 1.0 / vip_rate_hz else t + 1.0 / vip_rate_hz
             withheld = drop_fixes is not None and drop_fixes[0] <= t < drop_fixes[1]
             if not withheld:
                 fix = ws.position_ned_m + (rng.normal(0.0, vip_noise_m, 3) * np.array([1, 1, 0]) if vip_noise_m > 0 else 0.0)

@@ -54,11 +54,44 @@ from controllers.smoothing import (
 )
 from controllers.vip_estimator import VipEstimate, VipEstimator, VipEstimatorConfig
 
-__all__ = ["APPROACH", "FOLLOW", "STOP", "VIP_LOST", "Follower", "FollowerConfig", "FollowerEvent", "VehicleKinematics"]
+__all__ = ["APPROACH", "FOLLOW", "STOP", "VIP_LOST", "Follower", "FollowerConfig", "FollowerEvent", "SparseFixTuning", "VehicleKinematics"]
 
 log = logging.getLogger(__name__)
 
 APPROACH, FOLLOW, VIP_LOST, STOP = "approach", "follow", "vip_lost", "stop"
+
+
+@dataclass(frozen=True)
+class SparseFixTuning:
+    """How the loop flies on clean fixes a second apart (``VipEstimator.clean_sparse_fixes``):
+    FOLLOW_TARGET at 1 Hz, as MAVSDK's follow_me and QGroundControl send it from a phone.
+
+    Why: such fixes tell a turn up to a second late, so once the drone knows it must swing
+    round faster than on a tracker's 10 Hz fixes.  A longer plan (``mpc_step_s`` x the
+    horizon's steps: 4 s) sees the swing through, a firmer position weight closes the bearing
+    the late heading left open (it decayed over ~4 s after the 90 deg turn), a firmer jerk
+    weight keeps that swing smooth, and the reference orbits round the VIP from the drone's
+    bearing (``FollowerConfig.orbit_speed_m_s``) instead of cutting inside.  With the
+    estimator's lead (``VipEstimatorConfig.sparse_turn_lead_s``), PX4 walk at 1 Hz (PX4's
+    table in brackets), at the bench's fix phase, seeds 0-7: behind angle 21.6-21.9 / 118-119
+    -> 18.8-19.2 / 101-103 deg (19 / 104), jerk RMS 0.64 -> 0.78-0.79 m/s^3 (0.8), minimum
+    distance 3.47 m (3.4).  Over ten phases of the fixes (bench/control_bench.py): median
+    behind angle 21.8 / 120 -> 20.0 / 108 deg, minimum distance median 3.26 -> 3.41 m (worst
+    3.05 -> 3.20), PX4's figures beaten 6-8 -> 6-10 of 10.  The price is jerk: 0.63 -> 0.73
+    m/s^3 median there, and on four random walks at 1 Hz 0.55-0.91 -> 0.77-1.16 (the model of
+    PX4's Follow-Me there: 1.35-2.15).
+    """
+
+    mpc_step_s: float = 0.2
+    weight_position_xy: float = 3.0
+    weight_jerk: float = 1.5
+    orbit_speed_m_s: float | None = 3.5
+
+    def __post_init__(self) -> None:
+        for name in ("mpc_step_s", "weight_position_xy", "weight_jerk"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"SparseFixTuning.{name} must be positive and finite, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -79,8 +112,10 @@ class FollowerConfig:
     max_speed_xy_m_s: float = 5.0
     max_jerk_xy_m_s3: float = 2.5  # norm the plan stays within; below PX4 Follow-Me's measured 2.8 m/s^3 peak
     # PX4 applies no yaw-acceleration limit in OFFBOARD; MPC_YAWRAUTO_ACC (20 deg/s^2, auto
-    # modes) turns the camera too slowly through an orbit.  None: the autopilot's value.
-    max_yaw_accel_deg_s2: float | None = 60.0
+    # modes) turns the camera too slowly through an orbit.  None: the autopilot's value.  90 (was
+    # 60): the faster swings on 1 Hz fixes (SparseFixTuning) left the camera up to 29.2 deg off
+    # the VIP (PX4: 29), now 27.0; PX4 walk at 10 Hz, yaw error max 11.7 -> 10.7 deg.
+    max_yaw_accel_deg_s2: float | None = 90.0
     camera: CameraModel = field(default_factory=CameraModel)
     vip: VipModel = field(default_factory=VipModel)
     band: BandConfig = field(default_factory=BandConfig)
@@ -95,8 +130,10 @@ class FollowerConfig:
     # orbits round the VIP from the drone's bearing at most this fast (m/s along the circle; see
     # controllers.mpc._orbit_headings; None: straight behind).  PX4 walk, 10 Hz, with the turn
     # detector: behind angle 20.2 / 108 -> 18.2 / 96 deg, minimum distance 3.36 -> 3.70 m, jerk RMS
-    # 0.52 -> 0.68 m/s^3.  Sparse or noisy fixes keep the plain reference (1 Hz: time back 6.4 -> 7.7 s).
+    # 0.52 -> 0.68 m/s^3.  Noisy fixes keep the plain reference; clean sparse ones orbit at
+    # SparseFixTuning.orbit_speed_m_s.
     orbit_speed_m_s: float | None = 4.0
+    sparse_fix_tuning: SparseFixTuning | None = field(default_factory=SparseFixTuning)  # None: fly 1 Hz fixes as 10 Hz ones
     predict_speed_changes: bool = True  # carry the VIP's slowing / speeding up on for MpcConfig.max_predicted_speed_change_s
     # Distance kept in reserve against a stop not yet seen: this share of (VIP speed x the time a
     # stop goes unseen, Follower.stop_detection_delay_s: one fix interval, longer in noisy fixes).
@@ -169,6 +206,10 @@ class Follower:
             max_yaw_rate_rad_s=0.9 * lim.max_yaw_rate_rad_s, max_yaw_accel_rad_s2=0.95 * lim.max_yaw_accel_rad_s2,
             weight_slack_l1=50.0, weight_slack_l2=50.0, osqp_eps=1e-3,
         ))
+        sparse = cfg.sparse_fix_tuning
+        self.sparse_fix_mpc = None if sparse is None else MpcFollower(replace(
+            self.mpc.config, step_s=sparse.mpc_step_s, weight_position_xy=sparse.weight_position_xy, weight_jerk=sparse.weight_jerk))
+        self._mpc_in_use = self.mpc
         self.smoother = SetpointSmoother(lim, 1.0 / cfg.setpoint_rate_hz, allocate_horizontal_limits=cfg.split_limits_along_plan)
         self.smoother.yaw_gain_1_s = 0.0  # the MPC closes the yaw loop
         self.estimator = VipEstimator(cfg.estimator)
@@ -226,7 +267,7 @@ class Follower:
         elif was_lost:
             self._event(t_s, "vip_reacquired", "VIP fix received again")
             self._set_state(t_s, APPROACH, "VIP re-acquired")
-            self.mpc.reset()
+            self._reset_mpc()
             self._next_mpc_s = -math.inf  # plan from the hold at once (the last plan is stale)
         return ok
 
@@ -242,7 +283,7 @@ class Follower:
     def resume(self, t_s: float) -> None:
         if self.state == STOP:
             self._set_state(t_s, APPROACH, "resumed")
-            self.mpc.reset()
+            self._reset_mpc()
             self._next_mpc_s = -math.inf
 
     # --- the loop -----------------------------------------------------------------------
@@ -307,8 +348,32 @@ class Follower:
         if gap > self.config.reanchor_distance_m and np.all(np.isfinite(vehicle.velocity_ned_m_s)):
             self.smoother.reset(t_s, vehicle.position_ned_m, vehicle.velocity_ned_m_s, np.zeros(3),
                                 vehicle.yaw_rad if math.isfinite(vehicle.yaw_rad) else float(p[3]))
-            self.mpc.reset()
+            self._reset_mpc()
             self._event(t_s, "reanchored", f"vehicle {gap:.1f} m from its reference: stream restarted from the measured state")
+
+    def _reset_mpc(self) -> None:
+        self.mpc.reset()
+        if self.sparse_fix_mpc is not None:
+            self.sparse_fix_mpc.reset()
+
+    def _flies_sparse_fixes(self) -> bool:
+        return self.sparse_fix_mpc is not None and self.estimator.clean_sparse_fixes
+
+    def _mpc_for_fixes(self) -> MpcFollower:
+        """The MPC for the fixes coming in (SparseFixTuning); a switch starts the other one cold,
+        as its warm start belongs to a plan of seconds ago."""
+        mpc = self.sparse_fix_mpc if self._flies_sparse_fixes() else self.mpc
+        if mpc is not self._mpc_in_use:
+            mpc.reset()
+            self._mpc_in_use = mpc
+        return mpc
+
+    def _orbit_speed_m_s(self) -> float | None:
+        if self.estimator.detects_turns:
+            return self.config.orbit_speed_m_s
+        if self._flies_sparse_fixes():
+            return self.config.sparse_fix_tuning.orbit_speed_m_s
+        return None
 
     def _run_mpc(self, t_s: float, est: VipEstimate) -> None:
         cfg = self.config
@@ -324,9 +389,9 @@ class Follower:
             band=band, obstacles=self.obstacles,
             vip_turn_rate_rad_s=est.turn_rate_rad_s if cfg.predict_turns else 0.0,
             vip_speed_change_m_s2=est.speed_change_m_s2 if cfg.predict_speed_changes else 0.0,
-            max_orbit_speed_m_s=cfg.orbit_speed_m_s if self.estimator.detects_turns else None,
+            max_orbit_speed_m_s=self._orbit_speed_m_s(),
         )
-        plan = self.mpc.solve(inp)
+        plan = self._mpc_for_fixes().solve(inp)
         self.last_plan = plan
         self._plan_steps = 0
         self.mpc_statuses[plan.status] = self.mpc_statuses.get(plan.status, 0) + 1

@@ -63,7 +63,9 @@ class VipEstimatorConfig:
     velocity_noise_m_s: float = 0.5  # std of a fix's velocity when it carries one (FOLLOW_TARGET's vel)
     min_position_noise_m: float = 0.05
     max_position_noise_m: float = 5.0
-    noise_estimate_gain: float = 0.1  # EWMA weight of each new chord residual
+    # EWMA weight of each new chord residual; the first ones are averaged with the prior
+    # (position_noise_m) as one sample, so 1 Hz fixes are measured within ~10 s, not ~25 s
+    noise_estimate_gain: float = 0.1
     min_walking_speed_m_s: float = 0.35
     walking_speed_sigmas: float = 1.5  # the speed must also exceed this many std of the velocity estimate
     max_heading_rate_rad_s: float = math.radians(90.0)
@@ -74,6 +76,19 @@ class VipEstimatorConfig:
     # 6.4 -> 5.7 s, jerk unchanged; 0.15 s and 0.25 s do worse).  Used for fixes sparser than
     # turn_detect_max_fix_interval_s.
     sparse_heading_time_constant_s: float = 0.2
+    # Clean fixes a second apart tell a turn only at the next fix, and the velocity's direction
+    # then still trails it (by 20-30 deg in a 60 deg/s U-turn).  Between such fixes the heading
+    # filter is led on at the turn rate seen from one fix's velocity to the next: by
+    # sparse_turn_lead_s at the fix, growing with the time since, up to sparse_turn_lead_max_s.
+    # Rates below sparse_turn_min_rate_deg_s are the walk's own wander and lead nothing.  A
+    # walking U-turn at 1 Hz is trailed by 52 deg RMS instead of 61 (test); on the PX4 walk see
+    # FollowerConfig.sparse_fix_tuning.  Alone it overshoots the end of a turn and the drone
+    # swung round late (time back 5.7 -> 10.5 s): the firmer sparse-fix MPC closes that.  The
+    # leads tried from the arc through three fixes, or decaying over 0.5 s, did no better over
+    # ten fix phases.  Noisy fixes (their fix-to-fix turn is noise) lead nothing.
+    sparse_turn_lead_s: float = 0.3
+    sparse_turn_lead_max_s: float = 1.0
+    sparse_turn_min_rate_deg_s: float = 10.0
     heading_time_constant_per_noise_s_m: float = 0.5  # added per metre of measured fix noise
     stopped_turn_rate_time_constant_s: float = 0.2
     # Turns told from the gait's sway (clean fixes at 2 Hz or more, a tracker's): a second, fast
@@ -135,6 +150,7 @@ class VipEstimator:
         self._turn_share = 0.0  # 0..1: how far the reported heading and rate are the fast filter's
         self._recent: deque[tuple[float, np.ndarray]] = deque(maxlen=3)  # last fixes (t, horizontal position)
         self._noise_var = self.config.position_noise_m**2
+        self._noise_samples = 0
         self._nis = 1.0  # low-passed normalised innovation squared, per axis (1 = the model fits)
         self.rejected_count = 0
         self.fix_count = 0
@@ -142,6 +158,8 @@ class VipEstimator:
         self._last_fix_had_velocity = False
         self._speed_change = 0.0
         self._last_posterior: tuple[float, np.ndarray] | None = None
+        self._fix_turn_rate = 0.0  # between the last two fixes' velocities (clean sparse fixes' lead)
+        self._fix_turn_t: float | None = None
 
     @property
     def has_fix(self) -> bool:
@@ -207,8 +225,9 @@ class VipEstimator:
             self._last_fix_had_velocity = vel is not None
             self._recent.clear()
             self._recent.append((t_s, pos[:2].copy()))
-            # a re-acquired target starts its speed change afresh, not from the velocity before the gap
+            # a re-acquired target starts its speed change and turn afresh, not from before the gap
             self._last_posterior, self._speed_change = None, 0.0
+            self._fix_turn_rate, self._fix_turn_t = 0.0, None
             if heading_rad is not None and math.isfinite(heading_rad):
                 self._heading, self._heading_t = float(heading_rad), t_s
             self._fast_heading, self._fast_rate, self._turning, self._turn_share = self._heading, 0.0, False, 0.0
@@ -253,9 +272,24 @@ class VipEstimator:
         self.fix_count += 1
         self._last_fix_had_velocity = vel is not None
         self._update_noise_estimate(t_s, pos)
+        self._update_fix_turn_rate(t_s)
         self._update_heading(t_s, heading_rad)
         self._update_speed_change(t_s)
         return True
+
+    def _update_fix_turn_rate(self, t_s: float) -> None:
+        """The turn rate from the previous fix's velocity to this one's (the sparse-fix lead).
+
+        Called before _update_speed_change, which moves ``_last_posterior`` on to this fix."""
+        cfg = self.config
+        v, last = self._x[3:5], self._last_posterior
+        self._fix_turn_t = t_s
+        self._fix_turn_rate = 0.0
+        if last is None or t_s <= last[0] or min(float(np.linalg.norm(v)), float(np.linalg.norm(last[1]))) < cfg.min_walking_speed_m_s:
+            return
+        rate = math.remainder(math.atan2(v[1], v[0]) - math.atan2(last[1][1], last[1][0]), 2 * math.pi) / (t_s - last[0])
+        if abs(rate) >= math.radians(cfg.sparse_turn_min_rate_deg_s):
+            self._fix_turn_rate = max(-cfg.max_heading_rate_rad_s, min(cfg.max_heading_rate_rad_s, rate))
 
     def _update_speed_change(self, t_s: float) -> None:
         """Low-passed rate of change of the estimated speed along the velocity, between fixes."""
@@ -318,7 +352,8 @@ class VipEstimator:
         w0 = 1.0 - w2
         r = p1 - (w0 * p0 + w2 * p2)
         sample = float(r @ r) / (2.0 * (1.0 + w0 * w0 + w2 * w2))
-        g = self.config.noise_estimate_gain
+        self._noise_samples += 1
+        g = max(self.config.noise_estimate_gain, 1.0 / (self._noise_samples + 1))
         self._noise_var += g * (sample - self._noise_var)
 
     def _update_heading(self, t_s: float, heading_hint_rad: float | None) -> None:
@@ -350,6 +385,9 @@ class VipEstimator:
         if dt <= 0.0:
             return
         direction = math.atan2(v[1], v[0])
+        if self.clean_sparse_fixes and walking and self._fix_turn_t is not None:
+            lead_s = min(t_s - self._fix_turn_t + cfg.sparse_turn_lead_s, cfg.sparse_turn_lead_max_s)
+            direction += self._fix_turn_rate * lead_s
         # noisier fixes -> a noisier velocity direction -> slower headings (the measured noise)
         extra = cfg.heading_time_constant_per_noise_s_m * self.measured_noise_m
         tau = cfg.sparse_heading_time_constant_s if self._sparse_fixes else cfg.heading_time_constant_s
@@ -402,6 +440,12 @@ class VipEstimator:
     def _sparse_fixes(self) -> bool:
         """Fixes further apart than turn_detect_max_fix_interval_s (sparser than 2 Hz, e.g. 1 Hz)."""
         return self.fix_interval_s > self.config.turn_detect_max_fix_interval_s
+
+    @property
+    def clean_sparse_fixes(self) -> bool:
+        """Sparse fixes (_sparse_fixes) whose noise is below turn_detect_max_noise_m: a 1 Hz tracker's or phone's
+        in the open, whose fix-to-fix turn is the walker's own (the sparse-fix lead, FollowerConfig.sparse_fix_tuning)."""
+        return self._sparse_fixes and self.measured_noise_m <= self.config.turn_detect_max_noise_m
 
     @property
     def detects_turns(self) -> bool:

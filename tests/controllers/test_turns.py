@@ -131,3 +131,59 @@ def test_half_a_turn_away_the_orbit_keeps_going_the_way_it_went():
         assert sign == way
         assert math.copysign(1.0, psi_k[-1] - heading0) == way  # swung that way round, at the orbit's rate
         assert abs(rate_k[0]) == pytest.approx(4.0 / 5.0)
+
+
+def _u_turn_lag_deg(config: VipEstimatorConfig, noise_m: float = 0.0) -> tuple[float, VipEstimator]:
+    """The heading's RMS lag behind a walking U-turn seen through 1 Hz fixes (over 5 s from its start)."""
+    legs = [Walk(15.0, 1.3), Turn(180.0, 60.0, 1.2), Walk(15.0, 1.3)]
+    est = VipEstimator(config)
+    rows = _follow(Walker(legs, seed=0), est, 1.0, 30.0, noise_m)
+    t_turn = next(r[0] for r in rows if abs(r[1]) > 1e-6)
+    lags = [math.degrees(math.remainder(r[1] - r[2].heading_rad, 2 * math.pi)) for r in rows if t_turn <= r[0] < t_turn + 5.0]
+    return float(np.sqrt(np.mean(np.square(lags)))), est
+
+
+def test_clean_1_hz_fixes_lead_the_heading_round_a_turn():
+    """Between fixes a second apart the heading is led on at the fix-to-fix turn rate: a U-turn
+    is trailed less (RMS over its 5 s here 61 -> 52 deg), a straight walk is not bent."""
+    lead, est = _u_turn_lag_deg(VipEstimatorConfig())
+    plain, _ = _u_turn_lag_deg(VipEstimatorConfig(sparse_turn_lead_max_s=0.0))
+    assert est.clean_sparse_fixes  # measured within the 12 s before the turn
+    assert lead < plain - 5.0, (lead, plain)
+    rows = _follow(Walker([Walk(40.0, 1.3)], seed=0), VipEstimator(), 1.0, 25.0)
+    assert max(abs(math.degrees(r[2].heading_rad)) for r in rows if r[0] > 5.0) < 3.0
+
+
+def test_noisy_1_hz_fixes_lead_nothing():
+    """1 m of noise turns the fix-to-fix velocity by tens of degrees: that is no turn to lead."""
+    led, est = _u_turn_lag_deg(VipEstimatorConfig(), noise_m=1.0)
+    plain, _ = _u_turn_lag_deg(VipEstimatorConfig(sparse_turn_lead_max_s=0.0), noise_m=1.0)
+    assert not est.clean_sparse_fixes
+    assert led == pytest.approx(plain)
+
+
+def test_on_1_hz_fixes_the_drone_swings_round_as_px4_does_and_smoother():
+    """PX4's walk with FOLLOW_TARGET at 1 Hz (MAVSDK's follow_me rate).  With the sparse-fix
+    tuning (SparseFixTuning and the estimator's lead), at the bench's fix phase the behind
+    angle is PX4's (19 / 104 deg in px4-facts.md, a rounded figure; 18.8 / 101 here) and the
+    jerk, distance and time back still beat PX4's 1 Hz column.  At another phase (the first
+    fix in the U-turn 0.5 s later) the drone still swings round sooner and no closer."""
+    legs = px4_followme_walk()
+    runs = {}
+    for phase in (0.0, 0.5):
+        for tuned in (True, False):
+            config = FollowerConfig(target_distance_m=5.0, target_height_m=5.0) if tuned else FollowerConfig(
+                target_distance_m=5.0, target_height_m=5.0, sparse_fix_tuning=None,
+                estimator=VipEstimatorConfig(sparse_turn_lead_max_s=0.0))
+            log = run_closed_loop("mpc", legs, seed=0, config=config, vip_rate_hz=1.0, fix_phase_s=phase)
+            runs[phase, tuned] = follow_metrics(log, legs, config=config)
+    for phase in (0.0, 0.5):
+        m, plain = runs[phase, True], runs[phase, False]
+        assert m["behind_angle_rms_deg"] < plain["behind_angle_rms_deg"] - 1.0, (phase, m, plain)
+        assert m["behind_angle_max_deg"] < plain["behind_angle_max_deg"] - 5.0, (phase, m, plain)
+        assert m["distance_min_m"] > plain["distance_min_m"] - 0.05 and m["vip_in_image_share"] >= 0.99
+    m = runs[0.0, True]
+    assert m["behind_angle_rms_deg"] < 19.5 and m["behind_angle_max_deg"] < 104.0
+    assert m["jerk_rms_m_s3"] < 0.8 and m["jerk_peak_m_s3"] < 3.3 and m["yaw_error_max_deg"] < 29.0
+    assert m["distance_min_m"] > 3.4 and m["distance_max_m"] < 7.5 and m["distance_rms_m"] < 0.59
+    assert m["time_back_after_turn_s"] < 7.2
