@@ -166,8 +166,9 @@ def test_on_1_hz_fixes_the_drone_swings_round_as_px4_does_and_smoother():
     """PX4's walk with FOLLOW_TARGET at 1 Hz (MAVSDK's follow_me rate).  With the sparse-fix
     tuning (SparseFixTuning and the estimator's lead), at the bench's fix phase the behind
     angle is PX4's (19 / 104 deg in px4-facts.md, a rounded figure; 18.8 / 101 here) and the
-    jerk, distance and time back still beat PX4's 1 Hz column.  At another phase (the first
-    fix in the U-turn 0.5 s later) the drone still swings round sooner and no closer."""
+    jerk, distance and time back still beat PX4's 1 Hz column.  With the fixes half a second
+    off the bench's (fix_phase_s 0.5) the drone still swings round sooner and comes no closer
+    (behind 21.9 / 122 -> 20.2 / 110 deg, minimum distance 3.09 -> 3.20 m)."""
     legs = px4_followme_walk()
     runs = {}
     for phase in (0.0, 0.5):
