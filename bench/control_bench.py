@@ -114,6 +114,11 @@ def follower_step_times(seconds: float = 60.0) -> dict:
     return _stats(times, 1e3)
 
 
+# PX4's figures the model of PX4 Follow-Me can be compared on: it has no home-altitude drift, so
+# its height error is 0 and that figure is the table's alone
+_MODEL_FIGURES = [k for k in PX4_FOLLOW_ME_10HZ if k != "height_rms_m"]
+
+
 def fix_phase_sweep(legs: list, config: FollowerConfig, phases: int = 10) -> dict:
     """The 1 Hz column at ``phases`` phases of the fixes against the walk (run_closed_loop's fix_phase_s).
 
@@ -128,14 +133,13 @@ def fix_phase_sweep(legs: list, config: FollowerConfig, phases: int = 10) -> dic
             phase = i / phases
             m = follow_metrics(run_closed_loop(kind, legs, seed=0, config=config, vip_rate_hz=1.0, fix_phase_s=phase),
                                legs, config=config)
-            lost = [k for k in PX4_FOLLOW_ME_1HZ if k != "height_rms_m" and not _beats(m[k], PX4_FOLLOW_ME_1HZ[k], k)]
+            lost = [k for k in _MODEL_FIGURES if not _beats(m[k], PX4_FOLLOW_ME_1HZ[k], k)]
             per_phase.append({"phase_s": phase, "figures": m, "lost": lost})
         out[kind] = per_phase
-    print(f"\n1 Hz column over {phases} fix phases (PX4 walk; figures beaten of PX4's 10, the height left out as the model has none):")
+    print(f"\n1 Hz column over {phases} fix phases (PX4 walk; figures beaten of PX4's {len(_MODEL_FIGURES)},"
+          " the height left out as the model has none):")
     print(f"{'figure':28s}{'mpc median':>12s}{'mpc worst':>11s}{'model median':>14s}{'model worst':>13s}{'PX4 table':>11s}")
-    for k in PX4_FOLLOW_ME_1HZ:
-        if k == "height_rms_m":
-            continue
+    for k in _MODEL_FIGURES:
         worst = min if k == "distance_min_m" else max
         cells = []
         for kind in ("mpc", "px4"):
@@ -143,8 +147,8 @@ def fix_phase_sweep(legs: list, config: FollowerConfig, phases: int = 10) -> dic
             cells += [float(np.median(values)), worst(values)]
         print(f"{k:28s}{cells[0]:12.2f}{cells[1]:11.2f}{cells[2]:14.2f}{cells[3]:13.2f}{PX4_FOLLOW_ME_1HZ[k]:11.2f}")
     for kind, label in (("mpc", "mpc 5m/5m 1 Hz"), ("px4", "px4 model 1 Hz")):
-        won = [10 - len(r["lost"]) for r in out[kind]]
-        print(f"{label}: beats PX4's 1 Hz column on {' / '.join(map(str, won))} of 10 figures (phases 0 .. {(phases - 1) / phases:g} s)")
+        won = [len(_MODEL_FIGURES) - len(r["lost"]) for r in out[kind]]
+        print(f"{label}: beats PX4's 1 Hz column on {' / '.join(map(str, won))} of {len(_MODEL_FIGURES)} figures (phases 0 .. {(phases - 1) / phases:g} s)")
     return out
 
 
@@ -245,11 +249,9 @@ def main(argv: list[str] | None = None) -> int:
               + (f"; not on {', '.join(lost)}" if lost else ""))
     results["losses_to_px4_model_same_walk"] = {}
     for name, model in same_walk.items():
-        # the model has no home-altitude drift, so its height error is 0: that figure is the table's alone
-        figures = [k for k in PX4_FOLLOW_ME_10HZ if k != "height_rms_m"]
-        lost = [k for k in figures if not _beats(rows[name][k], rows[model][k], k)]
+        lost = [k for k in _MODEL_FIGURES if not _beats(rows[name][k], rows[model][k], k)]
         results["losses_to_px4_model_same_walk"][name] = lost
-        print(f"{name} vs {model} (same walk): beats it on {len(figures) - len(lost)} of {len(figures)} figures"
+        print(f"{name} vs {model} (same walk): beats it on {len(_MODEL_FIGURES) - len(lost)} of {len(_MODEL_FIGURES)} figures"
               + (f"; not on {', '.join(lost)}" if lost else ""))
     results["fix_phase_sweep_1hz"] = fix_phase_sweep(legs, px4, phases=5 if args.quick else 10)
     shown = [logs[0], logs[1], next(log for log in logs if log.name == "px4 model 10 Hz")]

@@ -442,17 +442,21 @@ class VipEstimator:
         return self.fix_interval_s > self.config.turn_detect_max_fix_interval_s
 
     @property
+    def _clean_fixes(self) -> bool:
+        """Fixes whose measured noise is at most turn_detect_max_noise_m: their turns are the walker's, not noise."""
+        return self.measured_noise_m <= self.config.turn_detect_max_noise_m
+
+    @property
     def clean_sparse_fixes(self) -> bool:
-        """Sparse fixes (_sparse_fixes) whose noise is below turn_detect_max_noise_m: a 1 Hz tracker's or phone's
-        in the open, whose fix-to-fix turn is the walker's own (the sparse-fix lead, FollowerConfig.sparse_fix_tuning)."""
-        return self._sparse_fixes and self.measured_noise_m <= self.config.turn_detect_max_noise_m
+        """Clean sparse fixes (a 1 Hz tracker's or phone's in the open), whose fix-to-fix turn is
+        the walker's own (the sparse-fix lead, FollowerConfig.sparse_fix_tuning)."""
+        return self._sparse_fixes and self._clean_fixes
 
     @property
     def detects_turns(self) -> bool:
         """Whether turns are told from sway here: clean fixes at 2 Hz or more (VipEstimatorConfig)."""
         cfg = self.config
-        return (cfg.turn_detect_sigmas > 0 and self.measured_noise_m <= cfg.turn_detect_max_noise_m
-                and self.fix_interval_s > 0.0 and not self._sparse_fixes)
+        return cfg.turn_detect_sigmas > 0 and self._clean_fixes and self.fix_interval_s > 0.0 and not self._sparse_fixes
 
     @property
     def turning(self) -> bool:
