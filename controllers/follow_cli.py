@@ -1,9 +1,10 @@
 """``buddydrone follow``: a drop-in alternative to PX4's Follow-Me.
 
 It listens for FOLLOW_TARGET (the message QGroundControl's and MAVSDK's follow-me
-send; MAVSDK's plugin sends it only to a vehicle in AUTO.FOLLOW_TARGET, so the
-sender must address this endpoint itself) on its own MAVLink endpoint, takes off if the vehicle is on
-the ground, and flies the follower (band target, MPC, Ruckig) through a
+send) on its own MAVLink endpoint, which answers the sender as PX4 would
+(``controllers.follow_me_peer``: HEARTBEAT in AUTO.FOLLOW_TARGET, so those senders
+send at all; their Hold request pauses the following, a Follow-Me request resumes
+it), takes off if the vehicle is on the ground, and flies the follower (band target, MPC, Ruckig) through a
 ``flightstack`` offboard session at 50 Hz.  Target lost for ``--lost-timeout-s``
 -> Hold and report; Ctrl-C -> Hold.  At the end it prints the figures PX4
 Follow-Me is judged on (distance, height, behind angle, yaw error, jerk),
@@ -26,6 +27,7 @@ import logging
 import math
 import signal
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -50,6 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--first-fix-timeout-s", type=float, default=30.0, help="wait this long for the first FOLLOW_TARGET (default 30)")
     parser.add_argument("--duration-s", type=float, default=None, help="stop following (Hold) after this many seconds")
     parser.add_argument("--report", default=None, metavar="FILE.json", help="also write the figures as JSON")
+    parser.add_argument("--target-sysid", type=int, default=1,
+                        help="MAVLink system id the target endpoint answers the sender with, as a vehicle (default 1, PX4's)")
 
 
 def _check(args: argparse.Namespace) -> None:
@@ -58,6 +62,8 @@ def _check(args: argparse.Namespace) -> None:
         value = getattr(args, name)
         if value is not None and not (math.isfinite(value) and lo <= value <= hi):
             raise UserError(f"--{name.replace('_', '-')} must be within [{lo:g}, {hi:g}], got {value}", 2)
+    if not 1 <= args.target_sysid <= 254:
+        raise UserError(f"--target-sysid must be within [1, 254], got {args.target_sysid}", 2)
     if not (math.isfinite(args.angle_deg) and -360.0 <= args.angle_deg <= 360.0):
         raise UserError(f"--angle-deg must be within [-360, 360], got {args.angle_deg}", 2)
     from controllers.follow_target import to_pymavlink_url
@@ -129,8 +135,10 @@ async def _autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float]]:
 
 async def _follow(args: argparse.Namespace) -> int:
     from controllers.autopilot_limits import with_autopilot_yaw_gain
+    from controllers.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
     from controllers.follow_target import FollowTargetReceiver
     from controllers.follower import (
+        STOP,
         VIP_LOST,
         Follower,
         FollowerConfig,
@@ -147,7 +155,7 @@ async def _follow(args: argparse.Namespace) -> int:
     except (NotImplementedError, RuntimeError):
         pass
     try:
-        receiver = FollowTargetReceiver(args.target)
+        receiver = FollowTargetReceiver(args.target, FollowMePeerConfig(system_id=args.target_sysid, angle_deg=args.angle_deg))
     except OSError as exc:
         raise UserError(f"cannot listen on {args.target}: {exc}", 3) from exc
     rows: list[tuple] = []
@@ -181,10 +189,14 @@ async def _follow(args: argparse.Namespace) -> int:
                                                          follow_angle_deg=args.angle_deg), limit_params)
             follower = Follower(cfg, limits)
             target_h = follower.target_height_above_head_m + cfg.vip.height_m
+            # what a sender reading FLW_TGT_* sees: what is flown
+            receiver.peer.config = replace(receiver.peer.config, distance_m=follower.target_distance_m, height_m=target_h,
+                                           max_tangential_speed_m_s=cfg.max_speed_xy_m_s)
             print(f"following at {follower.target_distance_m:.2f} m, {target_h:.2f} m high, angle {args.angle_deg:g} deg",
                   flush=True)
             t0 = time.monotonic()
             lost_since = None
+            resume_pending = False  # the sender asked to follow again: resume at its next fix
 
             def feed(fixes) -> None:
                 for fx in fixes:
@@ -200,8 +212,21 @@ async def _follow(args: argparse.Namespace) -> int:
                 while not stop.is_set():
                     now = time.monotonic()
                     t = now - t0
-                    feed(receiver.drain())
+                    for request in receiver.peer.take_requests():
+                        if request == HOLD and follower.state != STOP:
+                            print(f"Hold requested by the target's sender at {t:.1f} s: holding position", flush=True)
+                            follower.stop(t)
+                            resume_pending = False
+                        elif request == FOLLOW and follower.state == STOP:
+                            resume_pending = True
+                    fixes = receiver.drain()
+                    if resume_pending and fixes:
+                        print(f"Follow-Me requested by the target's sender: following again at {t:.1f} s", flush=True)
+                        follower.resume(t)
+                        resume_pending = False
+                    feed(fixes)
                     s = vehicle.state()
+                    receiver.peer.armed = s.armed
                     # stamped when the position arrived (the follower allows for its age)
                     t_pos = s.position_stamp_s - t0 if math.isfinite(s.position_stamp_s) else t
                     kin = VehicleKinematics(t_pos, np.array(s.position_ned_m, float), np.array(s.velocity_ned_m_s, float),
@@ -211,7 +236,7 @@ async def _follow(args: argparse.Namespace) -> int:
                                       acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2),
                                       yaw_rad=follower.yaw_setpoint_without_rate(sp))
                     est = follower.estimator.estimate(t)
-                    if est is not None and np.all(np.isfinite(kin.position_ned_m)):
+                    if est is not None and follower.state != STOP and np.all(np.isfinite(kin.position_ned_m)):
                         rows.append((t, kin.position_ned_m.copy(), kin.yaw_rad, sp.velocity_ned_m_s.copy(),
                                      est.position_ned_m.copy(), est.heading_rad))
                     if follower.state == VIP_LOST:
@@ -226,6 +251,7 @@ async def _follow(args: argparse.Namespace) -> int:
                         break
                     next_tick += 0.02
                     await asyncio.sleep(max(0.0, next_tick - time.monotonic()))
+            receiver.peer.show_hold()
             print(f"Hold: {reason}", flush=True)
             for e in follower.events:
                 if e.kind != "state_change" or "vip_lost" in e.message:

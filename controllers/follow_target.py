@@ -7,6 +7,19 @@ never stall the 50 Hz setpoint loop; a daemon thread reads the socket and
 queues timestamped fixes, :meth:`FollowTargetReceiver.drain` hands them over.
 Garbled datagrams are dropped by pymavlink's robust parser; fixes with
 non-finite or out-of-range coordinates are counted and dropped here.
+Senders re-send their last fix: MAVSDK's follow_me sends the last location
+again every second unless a new one is set, stamped 0 like all its fixes, so
+an app that sets one a second sends a stale copy before about every other
+fresh fix.  Fused as new, each copy says the walker stood still for the
+second (measured: the drone trailed at 6.2 m instead of 5.3 m), so copies
+are dropped: by the sender's timestamp where it fills one in, else a copy
+is held back ``resend_hold_s`` and dropped if a different fix follows, and
+handed over late if not (a target standing perfectly still, as a simulator's
+does).
+The same thread answers the sender as the vehicle would (HEARTBEAT in
+AUTO.FOLLOW_TARGET, mode commands, FLW_TGT_* parameters:
+``controllers.follow_me_peer``), without which MAVSDK's follow_me and
+QGroundControl never send a fix.
 """
 
 from __future__ import annotations
@@ -16,6 +29,8 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+
+from controllers.follow_me_peer import FollowMePeer, FollowMePeerConfig
 
 __all__ = ["FollowTargetReceiver", "TargetFix", "to_pymavlink_url"]
 
@@ -46,31 +61,49 @@ def to_pymavlink_url(url: str) -> str:
 
 
 class FollowTargetReceiver:
-    """Listens for FOLLOW_TARGET on ``url`` in a background thread."""
+    """Listens for FOLLOW_TARGET on ``url`` in a background thread.
 
-    def __init__(self, url: str) -> None:
+    ``peer``: how the endpoint presents itself to the sender (None: it stays silent,
+    which only a hand-written sender such as a pymavlink script tolerates)."""
+
+    def __init__(self, url: str, peer: FollowMePeerConfig | None = None, resend_hold_s: float = 0.6) -> None:
         from pymavlink import mavutil
 
         self.url = url
-        self._conn = mavutil.mavlink_connection(to_pymavlink_url(url), source_system=255, source_component=190)
+        ids = (peer.system_id, peer.component_id) if peer is not None else (255, 190)
+        self._conn = mavutil.mavlink_connection(to_pymavlink_url(url), source_system=ids[0], source_component=ids[1])
         self._conn.mav.robust_parsing = True
+        self.peer = FollowMePeer(self._conn, peer) if peer is not None else None
         self._fixes: deque[TargetFix] = deque(maxlen=1000)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self.received_count = 0
         self.rejected_count = 0
+        self.resent_count = 0  # copies of the previous fix dropped (see the module docstring)
+        self.resend_hold_s = resend_hold_s
+        self._last_content: tuple | None = None
+        self._held: TargetFix | None = None  # an unstamped copy, until a different fix or resend_hold_s
         self._thread = threading.Thread(target=self._run, name="follow-target-rx", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                msg = self._conn.recv_match(type="FOLLOW_TARGET", blocking=True, timeout=0.1)
+                msg = self._conn.recv_match(blocking=True, timeout=0.1)
             except (OSError, ValueError):
                 continue
-            if msg is None:
-                continue
             now = time.monotonic()
+            if self.peer is not None:
+                self.peer.tick(now)
+            if msg is None or msg.get_type() == "BAD_DATA":
+                continue
+            if msg.get_type() != "FOLLOW_TARGET":
+                if self.peer is not None:
+                    try:
+                        self.peer.handle(msg)
+                    except (AttributeError, TypeError, ValueError):  # a message missing what its type promises
+                        self.peer.bad_messages += 1
+                continue
             lat, lon, alt = msg.lat / 1e7, msg.lon / 1e7, float(msg.alt)
             if not (math.isfinite(lat) and math.isfinite(lon) and -90 < lat < 90 and -180 <= lon <= 180
                     and (lat != 0.0 or lon != 0.0)):
@@ -79,13 +112,35 @@ class FollowTargetReceiver:
             vel = None
             if msg.est_capabilities & CAP_VEL and all(math.isfinite(v) for v in msg.vel):
                 vel = (float(msg.vel[0]), float(msg.vel[1]), float(msg.vel[2]))
+            fix = TargetFix(now, lat, lon, alt if math.isfinite(alt) else math.nan, vel)
             with self._lock:
-                self._fixes.append(TargetFix(now, lat, lon, alt if math.isfinite(alt) else math.nan, vel))
-                self.received_count += 1
+                self._accept(fix, (int(msg.timestamp), msg.lat, msg.lon, msg.alt, vel))
+
+    def _accept(self, fix: TargetFix, content: tuple) -> None:
+        """Queue a fix unless it is a copy of the previous one (the module docstring); lock held."""
+        same, self._last_content = content == self._last_content, content
+        if same and content[0] != 0:  # the sender's own clock says it is the same fix
+            self.resent_count += 1
+        elif same:  # unstamped: a copy, or a target standing perfectly still
+            if self._held is not None:  # two in a row: it stands still
+                self._queue(self._held)
+            self._held = fix
+        else:
+            if self._held is not None:  # a different fix followed: the held one was a copy
+                self.resent_count += 1
+                self._held = None
+            self._queue(fix)
+
+    def _queue(self, fix: TargetFix) -> None:
+        self._fixes.append(fix)
+        self.received_count += 1
 
     def drain(self) -> list[TargetFix]:
         """All fixes received since the last call, oldest first."""
         with self._lock:
+            if self._held is not None and time.monotonic() - self._held.received_monotonic_s >= self.resend_hold_s:
+                self._queue(self._held)
+                self._held = None
             out = list(self._fixes)
             self._fixes.clear()
         return out

@@ -162,3 +162,121 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     assert truth["distance_min_m"] > 0.9 * px4["distance_min_m"]
     assert figures["setpoint_jerk_rms_m_s3"] < 1.1 * px4["jerk_rms_m_s3"]
     assert truth["time_back_after_turn_s"] < 1.1 * px4["time_back_after_turn_s"]
+
+
+class _MavsdkFollowMeSender(threading.Thread):
+    """The phone side as MAVSDK's own follow_me plugin does it (MAVSDK 4's C++ core): start(),
+    set_target_location() once a second, stop() (Hold) ``hold_s`` into the walk, start() again
+    ``hold_s[1]``.  The walker walks on meanwhile, so the drone must catch up after the Hold."""
+
+    def __init__(self, ap, frame, port: int, hold_s: tuple[float, float]) -> None:
+        super().__init__(daemon=True)
+        from sitl.walker import Walk, Walker
+
+        self.ap, self.frame, self.port, self.hold_s = ap, frame, port, hold_s
+        self.walker = Walker([Walk(120.0, 1.2)], start_ned_m=np.array([6.0, 0.0, 0.0]), seed=3)
+        self.stop_evt = threading.Event()
+        self.truth: list[tuple] = []  # (time since walking, drone truth p, v, mode, walker p)
+        self.results: list[str] = []  # what the plugin's calls returned, in order
+
+    def run(self) -> None:
+        import asyncio
+
+        asyncio.run(self._run())
+
+    async def _run(self) -> None:
+        import asyncio
+
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+        from mavsdk.asyncio.plugins.follow_me import FollowMeAsync
+        from mavsdk.plugins.follow_me import FollowMeError, TargetLocation
+
+        from sitl.px4_modes import FlightMode as Px4Mode
+
+        mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        await mavsdk.add_any_connection(f"udpout://127.0.0.1:{self.port}")
+        follow_me = FollowMeAsync(await mavsdk.first_autopilot(timeout_s=30.0))
+
+        async def call(name: str, coro) -> None:
+            try:
+                await coro
+                self.results.append(f"{name} ok")
+            except FollowMeError as exc:
+                self.results.append(f"{name} {exc.result.name}")
+
+        await call("start", follow_me.start())
+        walking_since, last, next_send, phase = None, time.monotonic(), 0.0, "follow"
+        while not self.stop_evt.is_set():
+            await asyncio.sleep(0.05)
+            now = time.monotonic()
+            snap = self.ap.snapshot()
+            if walking_since is None and snap.mode == Px4Mode.OFFBOARD:
+                walking_since = now
+            if walking_since is not None:
+                self.walker.step(now - last)
+                walked_s = now - walking_since
+                if phase == "follow" and walked_s >= self.hold_s[0]:
+                    await call("stop", follow_me.stop())
+                    phase = "hold"
+                elif phase == "hold" and walked_s >= self.hold_s[1]:
+                    await call("start", follow_me.start())
+                    phase = "again"
+                self.truth.append((walked_s, snap.position_ned_m.copy(), snap.velocity_ned_m_s.copy(), snap.mode,
+                                   self.walker.state.position_ned_m.copy()))
+            last = now
+            if now >= next_send and phase != "hold":
+                next_send = now + 1.0
+                p = self.walker.state.position_ned_m
+                lat, lon, _alt = self.frame.from_ned(p[0], p[1], 0.0)
+                try:
+                    await follow_me.set_target_location(TargetLocation(float(lat), float(lon), 488.0, 0.0, 0.0, 0.0))
+                except FollowMeError:
+                    pass  # NOT_ACTIVE until the endpoint's HEARTBEAT says AUTO.FOLLOW_TARGET (as with PX4)
+        mavsdk.destroy()
+
+
+@pytest.mark.slow
+def test_mavsdk_follow_me_drives_follow_and_its_stop_holds_and_its_start_resumes(capsys):
+    """`buddydrone follow` driven by an unmodified MAVSDK follow_me sender at its 1 Hz: the sender
+    finds a PX4 vehicle in AUTO.FOLLOW_TARGET on the target endpoint and sends; its stop() holds
+    the drone where it is (still in Offboard, the stream braking to a standstill); its start()
+    makes the drone catch up with the walker and follow behind it again."""
+    from sitl import MockAutopilot, SitlConfig
+    from sitl.px4_modes import FlightMode as Px4Mode
+
+    instance, port = 46, 14646
+    ap = MockAutopilot(SitlConfig(instance=instance)).start()
+    from mission.geodesy import LocalFrame
+
+    sender = _MavsdkFollowMeSender(ap, LocalFrame(*SitlConfig().home), port, hold_s=(16.0, 24.0))
+    sender.start()
+    try:
+        rc = follow_cli.run(_args(connect=f"udpin://0.0.0.0:{14540 + instance}", target=f"udpin://0.0.0.0:{port}",
+                                  distance_m=5.0, height_m=5.0, duration_s=48.0))
+        assert rc == 0
+        time.sleep(1.0)
+        assert ap.snapshot().mode == Px4Mode.LOITER and not ap.snapshot().failsafe
+    finally:
+        sender.stop_evt.set()
+        sender.join(timeout=5.0)
+        ap.stop()
+    out = capsys.readouterr().out
+    print(out)
+    assert sender.results == ["start ok", "stop ok", "start ok"]
+    assert "Hold requested by the target's sender" in out and "following again" in out
+    assert "Hold: duration reached" in out
+    t = np.array([r[0] for r in sender.truth])
+    speed = np.array([np.linalg.norm(r[2][:2]) for r in sender.truth])
+    dist = np.array([np.linalg.norm(r[1][:2] - r[4][:2]) for r in sender.truth])
+    modes = [r[3] for r in sender.truth]
+    following = (t > 8.0) & (t < 16.0)
+    # followed from the 1 Hz fixes: 5.2-5.4 m here; 6.0-6.2 m with MAVSDK's re-sent copies fused as new
+    assert np.all(np.abs(dist[following] - 5.0) < 0.9)
+    held = (t > 20.0) & (t < 24.0)
+    assert held.sum() > 40 and np.all(speed[held] < 0.3)  # braked and held while the walker walked on
+    assert all(m == Px4Mode.OFFBOARD for m, h in zip(modes, held) if h)
+    assert dist[held].max() > 8.0  # so the resume has ground to make up
+    caught_up = t > t.max() - 4.0
+    print(f"following: {dist[following].min():.2f}-{dist[following].max():.2f} m; held: speed max {speed[held].max():.2f} m/s, "
+          f"walker {dist[held].max():.1f} m off; last 4 s: {dist[caught_up].min():.2f}-{dist[caught_up].max():.2f} m")
+    assert caught_up.sum() > 20 and np.all(np.abs(dist[caught_up] - 5.0) < 0.9)
