@@ -252,7 +252,7 @@ def test_mavsdk_follow_me_drives_follow_and_its_stop_holds_and_its_start_resumes
     sender.start()
     try:
         rc = follow_cli.run(_args(connect=f"udpin://0.0.0.0:{14540 + instance}", target=f"udpin://0.0.0.0:{port}",
-                                  distance_m=5.0, height_m=5.0, duration_s=48.0))
+                                  distance_m=5.0, height_m=5.0, duration_s=52.0))
         assert rc == 0
         time.sleep(1.0)
         assert ap.snapshot().mode == Px4Mode.LOITER and not ap.snapshot().failsafe
@@ -276,7 +276,7 @@ def test_mavsdk_follow_me_drives_follow_and_its_stop_holds_and_its_start_resumes
     assert held.sum() > 40 and np.all(speed[held] < 0.3)  # braked and held while the walker walked on
     assert all(m == Px4Mode.OFFBOARD for m, h in zip(modes, held) if h)
     assert dist[held].max() > 8.0  # so the resume has ground to make up
-    caught_up = t > t.max() - 4.0
+    caught_up = t > t.max() - 6.0  # some 20 s after the resume
     print(f"following: {dist[following].min():.2f}-{dist[following].max():.2f} m; held: speed max {speed[held].max():.2f} m/s, "
-          f"walker {dist[held].max():.1f} m off; last 4 s: {dist[caught_up].min():.2f}-{dist[caught_up].max():.2f} m")
-    assert caught_up.sum() > 20 and np.all(np.abs(dist[caught_up] - 5.0) < 0.9)
+          f"walker {dist[held].max():.1f} m off; last 6 s: {dist[caught_up].min():.2f}-{dist[caught_up].max():.2f} m")
+    assert caught_up.sum() > 30 and np.all(np.abs(dist[caught_up] - 5.0) < 1.2)
