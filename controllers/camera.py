@@ -86,7 +86,7 @@ class CameraModel:
         """The 3x3 matrix K (OpenCV convention)."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
-    def scaled(self, width_px: int, height_px: int) -> "CameraModel":
+    def scaled(self, width_px: int, height_px: int) -> CameraModel:
         """The same optics at another resolution (e.g. a detector's input size)."""
         return CameraModel(width_px, height_px, self.hfov_deg, self.vfov_deg, self.pitch_down_deg, self.offset_body_m)
 

@@ -43,7 +43,8 @@ log = logging.getLogger("controllers.follow")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", default="udpin://0.0.0.0:14540", help="vehicle MAVSDK URL (default udpin://0.0.0.0:14540)")
-    parser.add_argument("--target", default="udpin://0.0.0.0:14560", help="where FOLLOW_TARGET arrives (default udpin://0.0.0.0:14560)")
+    parser.add_argument("--target", default="udpin://0.0.0.0:14560", help="where FOLLOW_TARGET arrives (default udpin://0.0.0.0:14560; "
+                        "udpout://PHONE:14550 calls a sender that listens, as QGroundControl does)")
     parser.add_argument("--distance-m", type=float, default=None, help="horizontal distance to the target (default: the camera band's best point)")
     parser.add_argument("--height-m", type=float, default=None, help="height above the target's ground (default: the camera band's best point)")
     parser.add_argument("--angle-deg", type=float, default=180.0, help="position around the target, PX4 FLW_TGT_FA convention: 180 = behind (default)")

@@ -107,7 +107,11 @@ def _wait_for(conn, kind: str, timeout_s: float = 3.0, where=lambda m: True):
     return None
 
 
-def test_mavsdk_follow_me_drives_the_endpoint_as_it_drives_px4():
+@pytest.mark.parametrize("endpoint,sender", [
+    (f"udpin://127.0.0.1:{PEER_PORT}", f"udpout://127.0.0.1:{PEER_PORT}"),  # the sender calls the endpoint
+    (f"udpout://127.0.0.1:{PEER_PORT + 2}", f"udpin://0.0.0.0:{PEER_PORT + 2}"),  # it listens, as QGroundControl on 14550
+])
+def test_mavsdk_follow_me_drives_the_endpoint_as_it_drives_px4(endpoint, sender):
     """MAVSDK's follow_me plugin (MAVSDK 4, real C++ core) sends FOLLOW_TARGET only to a vehicle
     whose HEARTBEAT says AUTO.FOLLOW_TARGET, and its start() / stop() are DO_SET_MODE commands that
     fail without an ACK: against a silent endpoint it never sends a fix.  Against ours it reads the
@@ -121,12 +125,12 @@ def test_mavsdk_follow_me_drives_the_endpoint_as_it_drives_px4():
 
     from controllers.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
 
-    rx = FollowTargetReceiver(f"udpin://127.0.0.1:{PEER_PORT}", FollowMePeerConfig(distance_m=5.0, height_m=5.5))
+    rx = FollowTargetReceiver(endpoint, FollowMePeerConfig(distance_m=5.0, height_m=5.5))
 
     async def client() -> dict:
         out: dict = {}
         mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        await mavsdk.add_any_connection(f"udpout://127.0.0.1:{PEER_PORT}")
+        await mavsdk.add_any_connection(sender)
         system = await mavsdk.first_autopilot(timeout_s=5.0)
         follow_me = FollowMeAsync(system)
         await follow_me.start()
