@@ -27,6 +27,7 @@ thread and only send datagrams; requests are queued for the follow loop.
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import deque
 from dataclasses import dataclass
@@ -81,6 +82,15 @@ class FollowMePeerConfig:
             ("FLW_TGT_ALT_M", 0.0, MAV_PARAM_TYPE_INT32, ""),
             ("FLW_TGT_MAX_VEL", self.max_tangential_speed_m_s, MAV_PARAM_TYPE_REAL32, ""),
         ]
+
+
+def _whole(value) -> int | None:
+    """A command parameter as the integer it encodes; None for NaN, infinities or junk."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        return None
+    return int(value) if math.isfinite(value) and abs(value) < 2**31 else None
 
 
 class FollowMePeer:
@@ -149,9 +159,10 @@ class FollowMePeer:
         command = int(msg.command)
         result, note = _MAV_RESULT_UNSUPPORTED, None
         if command == _MAV_CMD_DO_SET_MODE:
+            base, main, sub = (_whole(getattr(msg, f"param{i}", None)) for i in (1, 2, 3))
             mode = None
-            if int(msg.param1) & _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                mode = FlightMode.from_main_sub(int(msg.param2), int(msg.param3))
+            if None not in (base, main, sub) and base & _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                mode = FlightMode.from_main_sub(main, sub)
             if mode == FlightMode.FOLLOW_TARGET or mode in _HOLD_MODES:
                 result = _MAV_RESULT_ACCEPTED
                 self.mode = FlightMode.FOLLOW_TARGET if mode == FlightMode.FOLLOW_TARGET else FlightMode.LOITER
@@ -160,7 +171,7 @@ class FollowMePeer:
                 self._last_heartbeat_s = -1e9  # show the new mode at once
             else:
                 result = _MAV_RESULT_DENIED
-                name = mode.px4_name if mode is not None else f"main {int(msg.param2)} sub {int(msg.param3)}"
+                name = mode.px4_name if mode is not None else f"mode {main}/{sub}"
                 note = f"{name} refused: Follow-Me and Hold only"
         if result != _MAV_RESULT_ACCEPTED:
             self.commands_refused += 1

@@ -24,6 +24,7 @@ QGroundControl never send a fix.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -33,6 +34,8 @@ from dataclasses import dataclass
 from controllers.follow_me_peer import FollowMePeer, FollowMePeerConfig
 
 __all__ = ["FollowTargetReceiver", "TargetFix", "to_pymavlink_url"]
+
+log = logging.getLogger("controllers.follow_target")
 
 # FOLLOW_TARGET.est_capabilities bits (MAVLink common.xml)
 CAP_POS, CAP_VEL = 1, 2
@@ -101,8 +104,9 @@ class FollowTargetReceiver:
                 if self.peer is not None:
                     try:
                         self.peer.handle(msg)
-                    except (AttributeError, TypeError, ValueError):  # a message missing what its type promises
+                    except Exception:  # whatever a message holds, the fixes must keep coming
                         self.peer.bad_messages += 1
+                        log.debug("unanswerable %s from the target's sender", msg.get_type(), exc_info=True)
                 continue
             lat, lon, alt = msg.lat / 1e7, msg.lon / 1e7, float(msg.alt)
             if not (math.isfinite(lat) and math.isfinite(lon) and -90 < lat < 90 and -180 <= lon <= 180

@@ -195,6 +195,9 @@ def test_the_endpoint_refuses_what_only_the_vehicle_can_do_and_survives_garbage(
         ack = _wait_for(tx, "COMMAND_ACK", where=lambda m: m.command == 176)
         assert ack is not None and ack.result == 2  # DENIED: it is not the vehicle's link
         assert "RTL refused" in _wait_for(tx, "STATUSTEXT").text
+        tx.mav.command_long_send(1, 1, 176, 0, 1, float("nan"), float("inf"), 0, 0, 0, 0)  # junk modes
+        ack = _wait_for(tx, "COMMAND_ACK", where=lambda m: m.command == 176)
+        assert ack is not None and ack.result == 2
         tx.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)  # arm
         ack = _wait_for(tx, "COMMAND_ACK", where=lambda m: m.command == 400)
         assert ack is not None and ack.result == 3  # UNSUPPORTED
@@ -213,4 +216,4 @@ def test_the_endpoint_refuses_what_only_the_vehicle_can_do_and_survives_garbage(
     finally:
         tx.close()
         rx.close()
-    assert rx.peer.commands_refused == 2
+    assert rx.peer.commands_refused == 3 and rx.peer.bad_messages == 0
