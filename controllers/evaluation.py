@@ -48,6 +48,7 @@ __all__ = [
     "PdFollower",
     "RunLog",
     "follow_metrics",
+    "log_from_truth",
     "plot_runs",
     "run_closed_loop",
 ]
@@ -279,6 +280,17 @@ def run_closed_loop(
         log.events = [(e.time_s, e.kind, e.message) for e in ctl.events]
         log.mpc_statuses = dict(ctl.mpc_statuses)
     return log
+
+
+def log_from_truth(name: str, truth: list, target_distance_m: float, target_height_m: float) -> RunLog:
+    """A RunLog of a wall-clock flight's ground truth (``sitl.target_sender.TruthSample``s),
+    so that ``buddydrone follow`` over real MAVLink is measured by the bench's own definitions.
+    The truth carries no acceleration: its jerk figures are NaN (the command reports its own)."""
+    return RunLog(name, target_distance_m, target_height_m, t=np.array([s.time_s for s in truth]),
+                  drone_p=np.array([s.drone_position_ned_m for s in truth]), drone_v=np.array([s.drone_velocity_ned_m_s for s in truth]),
+                  drone_a=np.full((len(truth), 3), np.nan), drone_yaw=np.array([s.drone_yaw_rad for s in truth]),
+                  vip_p=np.array([s.vip_position_ned_m for s in truth]), vip_v=np.array([s.vip_velocity_ned_m_s for s in truth]),
+                  vip_heading=np.array([s.vip_heading_rad for s in truth]), vip_leg=[s.vip_leg for s in truth])
 
 
 def _wrap_deg(x: np.ndarray) -> np.ndarray:

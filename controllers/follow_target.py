@@ -69,6 +69,8 @@ class FollowTargetReceiver:
     ``peer``: how the endpoint presents itself to the sender (None: it stays silent,
     which only a hand-written sender such as a pymavlink script tolerates)."""
 
+    drop_resends = True  # False: every copy is queued as a new fix (bench/follow_link_bench.py's baseline)
+
     def __init__(self, url: str, peer: FollowMePeerConfig | None = None, resend_hold_s: float = 0.6) -> None:
         from pymavlink import mavutil
 
@@ -123,7 +125,9 @@ class FollowTargetReceiver:
     def _accept(self, fix: TargetFix, content: tuple) -> None:
         """Queue a fix unless it is a copy of the previous one (the module docstring); lock held."""
         same, self._last_content = content == self._last_content, content
-        if same and content[0] != 0:  # the sender's own clock says it is the same fix
+        if not self.drop_resends:
+            self._queue(fix)
+        elif same and content[0] != 0:  # the sender's own clock says it is the same fix
             self.resent_count += 1
         elif same:  # unstamped: a copy, or a target standing perfectly still
             if self._held is not None:  # two in a row: it stands still

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import threading
 import time
 
 import numpy as np
@@ -39,59 +38,14 @@ def test_bad_arguments_are_refused_in_one_line(overrides, match):
         follow_cli.run(_args(**overrides))
 
 
-class _TargetSender(threading.Thread):
-    """A phone walking the route: FOLLOW_TARGET at 10 Hz, wall-clock time, filled in as MAVSDK's
-    follow_me fills it: the position bit only, NaN for every unknown field (its velocity, accuracy,
-    attitude), so the follower must work from positions and ignore the rest."""
-
-    def __init__(self, ap, frame, legs, start_ned) -> None:
-        super().__init__(daemon=True)
-        from pymavlink import mavutil
-
-        from sitl.walker import Walker
-
-        self.ap, self.frame = ap, frame
-        self.walker = Walker(legs, start_ned_m=np.array(start_ned, float), seed=7)
-        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{TARGET_PORT}", source_system=200)
-        self.stop_evt = threading.Event()
-        self.truth: list[tuple] = []  # (monotonic, drone truth p, v, yaw, vip p, v, heading, (walk leg, kind))
-        self.walking_since: float | None = None
-
-    def run(self) -> None:
-        from sitl.px4_modes import FlightMode as Px4Mode
-
-        last = time.monotonic()
-        while not self.stop_evt.is_set():
-            time.sleep(0.1)
-            now = time.monotonic()
-            snap = self.ap.snapshot()
-            if self.walking_since is None and snap.mode == Px4Mode.OFFBOARD:
-                self.walking_since = now
-            if self.walking_since is not None:
-                self.walker.step(now - last)
-            last = now
-            w = self.walker.state
-            lat, lon, _alt = self.frame.from_ned(w.position_ned_m[0], w.position_ned_m[1], 0.0)
-            nan = float("nan")
-            self.conn.mav.follow_target_send(int(now * 1000), 1, int(float(lat) * 1e7), int(float(lon) * 1e7),
-                                             488.0, [nan] * 3, [nan] * 3, [1.0, nan, nan, nan], [nan] * 3, [nan] * 3, 0)
-            if self.walking_since is not None:
-                self.truth.append((now, snap.position_ned_m.copy(), snap.velocity_ned_m_s.copy(), snap.yaw_rad,
-                                   w.position_ned_m.copy(), w.velocity_ned_m_s.copy(), w.heading_rad, (w.leg_index, w.leg_kind)))
-
-
-def _truth_figures(truth: list[tuple], t0: float, legs: list, target_d: float = 5.0, target_h: float = 5.0) -> dict:
+def _truth_figures(sender, legs: list, target_d: float = 5.0, target_h: float = 5.0) -> dict:
     """PX4 Follow-Me's figures from the mock's ground truth and the walker, after the first 10 s of
     walking, by the bench's own definitions (``controllers.evaluation.follow_metrics``).  The truth
     carries no acceleration, so its jerk figures are NaN: the command's report gives the jerk."""
-    from controllers.evaluation import RunLog, follow_metrics
+    from controllers.evaluation import follow_metrics, log_from_truth
     from controllers.follower import FollowerConfig
 
-    log = RunLog("follow", target_d, target_h, t=np.array([r[0] - t0 for r in truth]),
-                 drone_p=np.array([r[1] for r in truth]), drone_v=np.array([r[2] for r in truth]),
-                 drone_a=np.full((len(truth), 3), np.nan), drone_yaw=np.array([r[3] for r in truth]),
-                 vip_p=np.array([r[4] for r in truth]), vip_v=np.array([r[5] for r in truth]),
-                 vip_heading=np.array([r[6] for r in truth]), vip_leg=[r[7] for r in truth])
+    log = log_from_truth("follow", sender.truth, target_d, target_h)
     figures = follow_metrics(log, legs, settle_s=10.0, config=FollowerConfig(target_distance_m=target_d, target_height_m=target_h))
     figures["samples"] = int(np.sum(log.t >= 10.0))
     return figures
@@ -113,13 +67,16 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     from mission.geodesy import LocalFrame
     from sitl import MockAutopilot, SitlConfig
     from sitl.px4_modes import FlightMode as Px4Mode
+    from sitl.target_sender import TargetSender
     from sitl.walker import px4_followme_walk
 
     # a speed limit other than PX4's default (12 m/s): the command must read it from the autopilot
     ap = MockAutopilot(SitlConfig(instance=INSTANCE, params={"MPC_XY_VEL_MAX": 8.0})).start()
     legs = px4_followme_walk()
     home = SitlConfig().home
-    sender = _TargetSender(ap, LocalFrame(*home), legs, start_ned=(6.0, 0.0, 0.0))
+    # FOLLOW_TARGET at 10 Hz, stamped, NaN for every unknown field (velocity, accuracy, attitude): the
+    # follower must work from positions and ignore the rest
+    sender = TargetSender(ap, LocalFrame(*home), legs, (6.0, 0.0, 0.0), TARGET_PORT, rate_hz=10.0)
     sender.start()
     report = tmp_path / "follow.json"
     try:
@@ -130,8 +87,7 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
         assert ap.snapshot().mode == Px4Mode.LOITER  # Hold afterwards
         assert not ap.snapshot().failsafe
     finally:
-        sender.stop_evt.set()
-        sender.join(timeout=2.0)
+        sender.stop()
         ap.stop()
     out = capsys.readouterr().out
     print(out)
@@ -145,10 +101,11 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     # with the wander off (the recorded SIH flights wander too: +-0.3 m, truth and estimate together)
     assert 0.6 < figures["drag_coefficient_1_s"] < 1.9
     assert sender.walking_since is not None
-    truth = _truth_figures(sender.truth, sender.walking_since, legs)
+    assert sender.error is None
+    truth = _truth_figures(sender, legs)
     print("\nbuddydrone follow vs mock autopilot, ground truth after 10 s:", json.dumps({k: round(v, 2) for k, v in truth.items()}))
     print("command's own report:", json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in figures.items()}))
-    assert truth["samples"] > 700  # the whole walk, at the sender's 10 Hz
+    assert truth["samples"] > 3000  # the whole walk, at the sender's 50 Hz sampling
     px4 = PX4_FOLLOW_ME_10HZ
     assert truth["distance_rms_m"] < px4["distance_rms_m"]
     assert truth["distance_max_m"] < px4["distance_max_m"]
@@ -164,91 +121,24 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     assert truth["time_back_after_turn_s"] < 1.1 * px4["time_back_after_turn_s"]
 
 
-class _MavsdkFollowMeSender(threading.Thread):
-    """The phone side as MAVSDK's own follow_me plugin does it (MAVSDK 4's C++ core): start(),
-    set_target_location() once a second, stop() (Hold) ``hold_s`` into the walk, start() again
-    ``hold_s[1]``.  The walker walks on meanwhile, so the drone must catch up after the Hold."""
-
-    def __init__(self, ap, frame, port: int, hold_s: tuple[float, float]) -> None:
-        super().__init__(daemon=True)
-        from sitl.walker import Walk, Walker
-
-        self.ap, self.frame, self.port, self.hold_s = ap, frame, port, hold_s
-        self.walker = Walker([Walk(120.0, 1.2)], start_ned_m=np.array([6.0, 0.0, 0.0]), seed=3)
-        self.stop_evt = threading.Event()
-        self.truth: list[tuple] = []  # (time since walking, drone truth p, v, mode, walker p)
-        self.results: list[str] = []  # what the plugin's calls returned, in order
-
-    def run(self) -> None:
-        import asyncio
-
-        asyncio.run(self._run())
-
-    async def _run(self) -> None:
-        import asyncio
-
-        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-        from mavsdk.asyncio.plugins.follow_me import FollowMeAsync
-        from mavsdk.plugins.follow_me import FollowMeError, TargetLocation
-
-        from sitl.px4_modes import FlightMode as Px4Mode
-
-        mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        await mavsdk.add_any_connection(f"udpout://127.0.0.1:{self.port}")
-        follow_me = FollowMeAsync(await mavsdk.first_autopilot(timeout_s=30.0))
-
-        async def call(name: str, coro) -> None:
-            try:
-                await coro
-                self.results.append(f"{name} ok")
-            except FollowMeError as exc:
-                self.results.append(f"{name} {exc.result.name}")
-
-        await call("start", follow_me.start())
-        walking_since, last, next_send, phase = None, time.monotonic(), 0.0, "follow"
-        while not self.stop_evt.is_set():
-            await asyncio.sleep(0.05)
-            now = time.monotonic()
-            snap = self.ap.snapshot()
-            if walking_since is None and snap.mode == Px4Mode.OFFBOARD:
-                walking_since = now
-            if walking_since is not None:
-                self.walker.step(now - last)
-                walked_s = now - walking_since
-                if phase == "follow" and walked_s >= self.hold_s[0]:
-                    await call("stop", follow_me.stop())
-                    phase = "hold"
-                elif phase == "hold" and walked_s >= self.hold_s[1]:
-                    await call("start", follow_me.start())
-                    phase = "again"
-                self.truth.append((walked_s, snap.position_ned_m.copy(), snap.velocity_ned_m_s.copy(), snap.mode,
-                                   self.walker.state.position_ned_m.copy()))
-            last = now
-            if now >= next_send and phase != "hold":
-                next_send = now + 1.0
-                p = self.walker.state.position_ned_m
-                lat, lon, _alt = self.frame.from_ned(p[0], p[1], 0.0)
-                try:
-                    await follow_me.set_target_location(TargetLocation(float(lat), float(lon), 488.0, 0.0, 0.0, 0.0))
-                except FollowMeError:
-                    pass  # NOT_ACTIVE until the endpoint's HEARTBEAT says AUTO.FOLLOW_TARGET (as with PX4)
-        mavsdk.destroy()
-
-
 @pytest.mark.slow
 def test_mavsdk_follow_me_drives_follow_and_its_stop_holds_and_its_start_resumes(capsys):
     """`buddydrone follow` driven by an unmodified MAVSDK follow_me sender at its 1 Hz: the sender
     finds a PX4 vehicle in AUTO.FOLLOW_TARGET on the target endpoint and sends; its stop() holds
     the drone where it is (still in Offboard, the stream braking to a standstill); its start()
     makes the drone catch up with the walker and follow behind it again."""
+    from mission.geodesy import LocalFrame
     from sitl import MockAutopilot, SitlConfig
     from sitl.px4_modes import FlightMode as Px4Mode
+    from sitl.target_sender import TargetSender
+    from sitl.walker import Walk
 
     instance, port = 46, 14646
     ap = MockAutopilot(SitlConfig(instance=instance)).start()
-    from mission.geodesy import LocalFrame
 
-    sender = _MavsdkFollowMeSender(ap, LocalFrame(*SitlConfig().home), port, hold_s=(16.0, 24.0))
+    # set_target_location once a second, stop() 16 s into the walk, start() at 24 s; the walker walks on
+    sender = TargetSender(ap, LocalFrame(*SitlConfig().home), [Walk(120.0, 1.2)], (6.0, 0.0, 0.0), port, rate_hz=1.0,
+                          via="mavsdk", seed=3, hold_s=(16.0, 24.0))
     sender.start()
     try:
         rc = follow_cli.run(_args(connect=f"udpin://0.0.0.0:{14540 + instance}", target=f"udpin://0.0.0.0:{port}",
@@ -257,26 +147,25 @@ def test_mavsdk_follow_me_drives_follow_and_its_stop_holds_and_its_start_resumes
         time.sleep(1.0)
         assert ap.snapshot().mode == Px4Mode.LOITER and not ap.snapshot().failsafe
     finally:
-        sender.stop_evt.set()
-        sender.join(timeout=5.0)
+        sender.stop()
         ap.stop()
     out = capsys.readouterr().out
     print(out)
-    assert sender.results == ["start ok", "stop ok", "start ok"]
+    assert sender.error is None and sender.results == ["start ok", "stop ok", "start ok"]
     assert "Hold requested by the target's sender" in out and "following again" in out
     assert "Hold: duration reached" in out
-    t = np.array([r[0] for r in sender.truth])
-    speed = np.array([np.linalg.norm(r[2][:2]) for r in sender.truth])
-    dist = np.array([np.linalg.norm(r[1][:2] - r[4][:2]) for r in sender.truth])
-    modes = [r[3] for r in sender.truth]
+    t = np.array([r.time_s for r in sender.truth])
+    speed = np.array([np.linalg.norm(r.drone_velocity_ned_m_s[:2]) for r in sender.truth])
+    dist = np.array([np.linalg.norm(r.drone_position_ned_m[:2] - r.vip_position_ned_m[:2]) for r in sender.truth])
+    modes = [r.mode for r in sender.truth]
     following = (t > 8.0) & (t < 16.0)
     # followed from the 1 Hz fixes: 5.2-5.4 m here; 6.0-6.2 m with MAVSDK's re-sent copies fused as new
     assert np.all(np.abs(dist[following] - 5.0) < 0.9)
     held = (t > 20.0) & (t < 24.0)
-    assert held.sum() > 40 and np.all(speed[held] < 0.3)  # braked and held while the walker walked on
+    assert held.sum() > 150 and np.all(speed[held] < 0.3)  # braked and held while the walker walked on
     assert all(m == Px4Mode.OFFBOARD for m, h in zip(modes, held) if h)
     assert dist[held].max() > 8.0  # so the resume has ground to make up
     caught_up = t > t.max() - 6.0  # some 20 s after the resume
     print(f"following: {dist[following].min():.2f}-{dist[following].max():.2f} m; held: speed max {speed[held].max():.2f} m/s, "
           f"walker {dist[held].max():.1f} m off; last 6 s: {dist[caught_up].min():.2f}-{dist[caught_up].max():.2f} m")
-    assert caught_up.sum() > 30 and np.all(np.abs(dist[caught_up] - 5.0) < 1.2)
+    assert caught_up.sum() > 200 and np.all(np.abs(dist[caught_up] - 5.0) < 1.2)
