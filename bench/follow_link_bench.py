@@ -41,6 +41,7 @@ from controllers.evaluation import (
 )
 from controllers.follow_target import FollowTargetReceiver
 from controllers.follower import FollowerConfig
+from flightstack.mavsdk_logs import route_mavsdk_logs
 from mission.geodesy import LocalFrame
 from sitl import MockAutopilot, SitlConfig
 from sitl.target_sender import TargetSender
@@ -86,6 +87,7 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=1.0, help="fixes per second (default 1, as phones send)")
     parser.add_argument("--out", default="/tmp/buddydrone-follow-link-bench")
     args = parser.parse_args()
+    route_mavsdk_logs()  # the senders' and the command's MAVSDK cores would print every debug line
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     px4 = PX4_FOLLOW_ME_1HZ if args.rate <= 2.0 else PX4_FOLLOW_ME_10HZ

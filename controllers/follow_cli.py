@@ -76,7 +76,10 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from flightstack.mavsdk_logs import route_mavsdk_logs
+
     _check(args)
+    route_mavsdk_logs()
     try:
         return asyncio.run(_follow(args))
     except KeyboardInterrupt:
@@ -176,6 +179,7 @@ async def _follow(args: argparse.Namespace) -> int:
             pending = []
             while not pending and time.monotonic() < deadline and not stop.is_set():
                 await asyncio.sleep(0.1)
+                receiver.peer.armed = vehicle.state().armed
                 pending = receiver.drain()
             if not pending:
                 raise UserError(f"no FOLLOW_TARGET received on {args.target} within {args.first_fix_timeout_s:g} s", 4)

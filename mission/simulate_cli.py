@@ -34,22 +34,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("buddydrone-walk"), help="output folder (default ./buddydrone-walk)")
 
 
-def _route_mavsdk_logs() -> None:
-    """MAVSDK's C++ core prints every debug line to stderr; send them to Python logging instead."""
-    try:
-        from mavsdk.logging import LogLevel, log_subscribe
-    except ImportError:  # pragma: no cover - older bindings
-        return
-    mavsdk_log = logging.getLogger("mavsdk")
-    levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO, LogLevel.WARN: logging.WARNING, LogLevel.ERROR: logging.ERROR}
-
-    def handler(level, message, _file, _line) -> bool:
-        mavsdk_log.log(levels.get(level, logging.INFO), "%s", message)
-        return True
-
-    log_subscribe(handler)
-
-
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -65,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(str(exc), 4 if "route" in str(exc).lower() else 2) from None
     print(f"buddydrone simulate: {walk.route.length_m:.0f} m walk on the embedded map (© OpenStreetMap contributors), "
           f"speedup {config.speedup:g}; mock PX4 on udp 14540+{config.instance}")
-    _route_mavsdk_logs()
+    from flightstack.mavsdk_logs import route_mavsdk_logs
+
+    route_mavsdk_logs()
     if args.verbose == 0:
         logging.getLogger("sitl").setLevel(logging.WARNING)
         logging.getLogger("mission.guided_walk").setLevel(logging.WARNING)
