@@ -7,7 +7,7 @@ on PX4 Follow-Me's walk, fed by the senders it will meet in the field.
 * ``mavsdk, copies fused``: the same sender with the receiver's re-send filter off (the
   receiver as it was before it), the baseline run in the same process.
 
-Run:  .venv/bin/python bench/follow_link_bench.py [--rate HZ] [--out DIR]
+Run:  .venv/bin/python bench/follow_link_bench.py [--rate HZ] [--estimate-noise-m M] [--out DIR]
 
 About 105 s per flight, three flights.  Prints PX4 Follow-Me's figures for each (from the
 mock's ground truth after the first 10 s of walking; the jerk from the command's own report,
@@ -51,10 +51,10 @@ INSTANCE, TARGET_PORT = 52, 14652  # clear of the tests' instances and ports
 DISTANCE_M = HEIGHT_M = 5.0
 
 
-def fly(via: str, rate_hz: float, drop_resends: bool) -> tuple[dict, object]:
+def fly(via: str, rate_hz: float, drop_resends: bool, estimate_noise_m: float) -> tuple[dict, object]:
     """One flight of the walk; the figures and the truth's RunLog."""
     legs = px4_followme_walk()
-    ap = MockAutopilot(SitlConfig(instance=INSTANCE)).start()
+    ap = MockAutopilot(SitlConfig(instance=INSTANCE, estimator_noise_m=estimate_noise_m)).start()
     sender = TargetSender(ap, LocalFrame(*SitlConfig().home), legs, (6.0, 0.0, 0.0), TARGET_PORT, rate_hz=rate_hz, via=via)
     sender.start()
     FollowTargetReceiver.drop_resends = drop_resends
@@ -86,6 +86,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--rate", type=float, default=1.0, help="fixes per second (default 1, as phones send)")
     parser.add_argument("--out", default="/tmp/buddydrone-follow-link-bench")
+    parser.add_argument("--estimate-noise-m", type=float, default=SitlConfig().estimator_noise_m,
+                        help="the mock's position-estimate wander (std, m; default the mock's, 0: the truth)")
     args = parser.parse_args()
     route_mavsdk_logs()  # the senders' and the command's MAVSDK cores would print every debug line
     out = Path(args.out)
@@ -94,12 +96,12 @@ def main() -> None:
     flights = [("pymavlink", "pymavlink", True), ("mavsdk", "mavsdk", True), ("mavsdk, copies fused", "mavsdk", False)]
     results, logs = {}, []
     for name, via, drop in tqdm(flights, desc="flights (~105 s each)", unit="flight"):
-        results[name], log = fly(via, args.rate, drop)
+        results[name], log = fly(via, args.rate, drop, args.estimate_noise_m)
         log.name = name
         logs.append(log)
     names = list(results)
-    print(f"\nbuddydrone follow over MAVLink, PX4 walk, FOLLOW_TARGET at {args.rate:g} Hz, 5 m / 5 m "
-          f"(ground truth after 10 s; PX4 column from px4-facts.md):")
+    print(f"\nbuddydrone follow over MAVLink, PX4 walk, FOLLOW_TARGET at {args.rate:g} Hz, 5 m / 5 m, the mock's position "
+          f"estimate wandering {args.estimate_noise_m:g} m (ground truth after 10 s; PX4 column from px4-facts.md):")
     print(f"{'figure':30s}" + "".join(f"{n:>22s}" for n in names) + f"{'PX4 Follow-Me':>16s}")
     for key in px4:
         print(f"{key:30s}" + "".join(f"{results[n][key]:22.2f}" for n in names) + f"{px4[key]:16.2f}")
@@ -110,7 +112,8 @@ def main() -> None:
     print(f"MAVSDK sender, re-sent copies dropped vs fused: distance RMS {new['distance_rms_m']:.2f} vs "
           f"{base['distance_rms_m']:.2f} m ({base['distance_rms_m'] / new['distance_rms_m']:.1f}x), behind angle RMS "
           f"{new['behind_angle_rms_deg']:.1f} vs {base['behind_angle_rms_deg']:.1f} deg")
-    (out / "follow_link_bench.json").write_text(json.dumps({"rate_hz": args.rate, "figures": results, "px4": px4}, indent=2))
+    (out / "follow_link_bench.json").write_text(json.dumps({"rate_hz": args.rate, "estimate_noise_m": args.estimate_noise_m,
+                                                           "figures": results, "px4": px4}, indent=2))
     plot_runs(logs, [results[n] for n in names], str(out / "follow_link.png"),
               title=f"buddydrone follow over MAVLink, FOLLOW_TARGET at {args.rate:g} Hz (mock autopilot, wall clock)")
     print(f"wrote {out / 'follow_link_bench.json'}, {out / 'follow_link.png'}")
