@@ -11,8 +11,9 @@ Senders re-send their last fix: MAVSDK's follow_me sends the last location
 again every second unless a new one is set, stamped 0 like all its fixes, so
 an app that sets one a second sends a stale copy before about every other
 fresh fix.  Fused as new, each copy says the walker stood still for the
-second (measured: the drone trailed at 6.2 m instead of 5.3 m), so copies
-are dropped: by the sender's timestamp where it fills one in, else a copy
+second (measured, PX4 walk at 1 Hz over MAVLink: distance RMS 1.32 m with
+them, 0.65 m without; ``bench/follow_link_bench.py``), so copies are
+dropped: by the sender's timestamp where it fills one in and it advances, else a copy
 is held back ``resend_hold_s`` and dropped if a different fix follows, and
 handed over late if not (a target standing perfectly still, as a simulator's
 does).
@@ -88,6 +89,7 @@ class FollowTargetReceiver:
         self.resend_hold_s = resend_hold_s
         self._last_content: tuple | None = None
         self._held: TargetFix | None = None  # an unstamped copy, until a different fix or resend_hold_s
+        self._sender_has_clock = False
         self._thread = threading.Thread(target=self._run, name="follow-target-rx", daemon=True)
         self._thread.start()
 
@@ -123,11 +125,19 @@ class FollowTargetReceiver:
                 self._accept(fix, (int(msg.timestamp), msg.lat, msg.lon, msg.alt, vel))
 
     def _accept(self, fix: TargetFix, content: tuple) -> None:
-        """Queue a fix unless it is a copy of the previous one (the module docstring); lock held."""
-        same, self._last_content = content == self._last_content, content
+        """Queue a fix unless it is a copy of the previous one (the module docstring); lock held.
+
+        The sender's stamp counts as a clock only once it has been seen to advance (a
+        sender may fill in a constant: then a standing target's fixes are all alike)."""
+        stamp, last = content[0], self._last_content
+        if stamp == 0:  # MAVSDK's, or another sender's that has no clock to give
+            self._sender_has_clock = False
+        elif last is not None and last[0] != 0 and stamp != last[0]:
+            self._sender_has_clock = True
+        same, self._last_content = content == last, content
         if not self.drop_resends:
             self._queue(fix)
-        elif same and content[0] != 0:  # the sender's own clock says it is the same fix
+        elif same and self._sender_has_clock:  # the sender's own clock says it is the same fix
             self.resent_count += 1
         elif same:  # unstamped: a copy, or a target standing perfectly still
             if self._held is not None:  # two in a row: it stands still

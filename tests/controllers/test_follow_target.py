@@ -83,6 +83,18 @@ def test_a_resent_fix_is_dropped_by_its_stamp_or_when_a_different_one_follows_it
     finally:
         tx.close()
         rx.close()
+    # a sender whose stamp never advances is no clock: a standing target still gets through
+    rx2 = FollowTargetReceiver(f"udpin://127.0.0.1:{PORT}", resend_hold_s=0.3)
+    tx = mavutil.mavlink_connection(f"udpout:127.0.0.1:{PORT}", source_system=200)
+    try:
+        for _ in range(3):
+            _send(tx, 1, 47.3990, 8.5456, [NAN] * 3, stamp_ms=777)
+            time.sleep(0.4)
+        constant = _drain_until(rx2, 3, timeout_s=1.0)
+    finally:
+        tx.close()
+        rx2.close()
+    assert len(constant) == 3
     assert len(stamped) == 2 and stamped[1].received_monotonic_s > stamped[0].received_monotonic_s
     assert [round(f.latitude_deg, 4) for f in moving] == [47.398, 47.3981]
     assert len(standing) == 1 and standing[0].latitude_deg == pytest.approx(47.3981)
