@@ -9,7 +9,15 @@ import logging
 __all__ = ["route_mavsdk_logs"]
 
 
+_routed = False
+
+
 def route_mavsdk_logs() -> None:
+    """Once per process: subscribing again frees the ctypes callback the C core may be
+    calling from another thread at that moment (seen: a TypeError inside mavsdk_create)."""
+    global _routed
+    if _routed:
+        return
     try:
         from mavsdk.logging import LogLevel, log_subscribe
     except ImportError:  # pragma: no cover - older bindings
@@ -22,3 +30,4 @@ def route_mavsdk_logs() -> None:
         return True
 
     log_subscribe(handler)
+    _routed = True
