@@ -87,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: float = 0.02) -> dict[str, float]:
-    """PX4 Follow-Me's figures from (t, drone p, drone yaw, setpoint v, target p, target heading) samples.
+    """PX4 Follow-Me's figures from (t, drone p, drone yaw, setpoint v, target p, target heading,
+    following) samples; those not following (held at the sender's request) are left out.
 
     Positions come from telemetry (the autopilot's estimate) and the target's
     filtered fixes; the jerk is that of the commanded motion, the second
@@ -95,16 +96,20 @@ def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: floa
     three times measures the estimator, not the flight; the acceleration
     setpoints also carry the drag feed-forward, which is thrust, not motion).
     """
-    if len(rows) < 10:
+    following = np.array([r[6] for r in rows], dtype=bool)
+    if following.sum() < 10:
         return {}
+    sv = np.array([r[3] for r in rows])
+    # consecutive rows are consecutive 20 ms steps of the setpoint stream (its own clock); the jerk
+    # is taken over the whole stream, then kept where all three of its samples were following
+    jerk = np.linalg.norm(np.diff(sv[:, :2], n=2, axis=0), axis=1) / period_s**2
+    jerk = jerk[following[:-2] & following[1:-1] & following[2:]]
+    rows = [r for r, f in zip(rows, following) if f]
     t = np.array([r[0] for r in rows])
     dp = np.array([r[1] for r in rows])
     yaw = np.array([r[2] for r in rows])
-    sv = np.array([r[3] for r in rows])
     vp = np.array([r[4] for r in rows])
     head = np.array([r[5] for r in rows])
-    # consecutive rows are consecutive 20 ms steps of the setpoint stream (its own clock)
-    jerk = np.linalg.norm(np.diff(sv[:, :2], n=2, axis=0), axis=1) / period_s**2
     rel = dp[:, :2] - vp[:, :2]
     dist = np.linalg.norm(rel, axis=1)
     height = vp[:, 2] - dp[:, 2]
@@ -118,7 +123,8 @@ def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: floa
         "distance_max_m": float(dist.max()), "height_rms_m": float(np.sqrt(np.mean((height - target_h) ** 2))),
         "behind_angle_rms_deg": float(np.sqrt(np.mean(ang**2))), "behind_angle_max_deg": float(ang.max()),
         "yaw_error_rms_deg": float(np.sqrt(np.mean(yaw_err**2))), "yaw_error_max_deg": float(yaw_err.max()),
-        "setpoint_jerk_rms_m_s3": float(np.sqrt(np.mean(jerk**2))), "setpoint_jerk_peak_m_s3": float(jerk.max()),
+        "setpoint_jerk_rms_m_s3": float(np.sqrt(np.mean(jerk**2))) if jerk.size else math.nan,
+        "setpoint_jerk_peak_m_s3": float(jerk.max()) if jerk.size else math.nan,
     }
 
 
@@ -241,9 +247,9 @@ async def _follow(args: argparse.Namespace) -> int:
                                       acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2),
                                       yaw_rad=follower.yaw_setpoint_without_rate(sp))
                     est = follower.estimator.estimate(t)
-                    if est is not None and follower.state != STOP and np.all(np.isfinite(kin.position_ned_m)):
+                    if est is not None and np.all(np.isfinite(kin.position_ned_m)):
                         rows.append((t, kin.position_ned_m.copy(), kin.yaw_rad, sp.velocity_ned_m_s.copy(),
-                                     est.position_ned_m.copy(), est.heading_rad))
+                                     est.position_ned_m.copy(), est.heading_rad, follower.state != STOP))
                     if follower.state == VIP_LOST:
                         lost_since = t if lost_since is None else lost_since
                         if t - lost_since > args.lost_timeout_s:
