@@ -93,8 +93,23 @@ class DragCompensation:
         self.coefficient_1_s = float(np.clip(self.coefficient_1_s + step, cfg.min_1_s, cfg.max_1_s))
         return self.coefficient_1_s
 
-    def feed_forward(self, acceleration_ned_m_s2: np.ndarray, velocity_ned_m_s: np.ndarray) -> np.ndarray:
-        """The acceleration to send: the planned one plus the drag at the planned velocity (horizontal)."""
+    def feed_forward(self, acceleration_ned_m_s2: np.ndarray, velocity_ned_m_s: np.ndarray,
+                     max_norm_m_s2: float | None = None) -> np.ndarray:
+        """The acceleration to send: the planned one plus the drag at the planned velocity (horizontal).
+
+        ``max_norm_m_s2``: the drag term is shortened so that the sum stays within it (the plan's
+        own acceleration is within the limits already).  At a 5 m/s catch-up with SIH's drag the
+        term alone is 5 m/s^2, and flightstack refuses a setpoint over its 5 m/s^2 (the command
+        stopped, measured); PX4's velocity integrator takes the rest."""
         acc = np.array(acceleration_ned_m_s2, dtype=float)
-        acc[:2] += self.coefficient_1_s * np.asarray(velocity_ned_m_s, float)[:2]
-        return acc
+        drag = np.zeros(3)
+        drag[:2] = self.coefficient_1_s * np.asarray(velocity_ned_m_s, float)[:2]
+        total = acc + drag
+        if max_norm_m_s2 is not None and float(np.linalg.norm(total)) > max_norm_m_s2:
+            if float(np.linalg.norm(acc)) >= max_norm_m_s2:
+                return acc * (max_norm_m_s2 / float(np.linalg.norm(acc)))
+            # |acc + s drag| = max: the larger root of a quadratic in s, within [0, 1)
+            dd, ad, aa = float(drag @ drag), float(acc @ drag), float(acc @ acc)
+            share = (-ad + math.sqrt(max(0.0, ad * ad - dd * (aa - max_norm_m_s2**2)))) / dd
+            total = acc + min(1.0, max(0.0, share)) * drag
+        return total

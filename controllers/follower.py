@@ -111,6 +111,9 @@ class FollowerConfig:
     reanchor_distance_m: float = 3.0
     max_speed_xy_m_s: float = 5.0
     max_jerk_xy_m_s3: float = 2.5  # norm the plan stays within; below PX4 Follow-Me's measured 2.8 m/s^3 peak
+    # the acceleration sent, drag feed-forward included, stays within this (flightstack's Geofence
+    # refuses more than 5 m/s^2; a 5 m/s catch-up with SIH's drag asked for 5.0 and ended the session)
+    max_setpoint_accel_m_s2: float = 4.5
     # PX4 applies no yaw-acceleration limit in OFFBOARD; MPC_YAWRAUTO_ACC (20 deg/s^2, auto
     # modes) turns the camera too slowly through an orbit.  None: the autopilot's value.  90 (was
     # 60): the faster swings on 1 Hz fixes (SparseFixTuning) left the camera up to 29.2 deg off
@@ -153,6 +156,8 @@ class FollowerConfig:
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive and finite, got {v!r}")
+        if not (math.isfinite(self.max_setpoint_accel_m_s2) and self.max_setpoint_accel_m_s2 > 0):
+            raise ValueError(f"max_setpoint_accel_m_s2 must be positive and finite, got {self.max_setpoint_accel_m_s2!r}")
         if not (math.isfinite(self.autopilot_yaw_gain_1_s) and self.autopilot_yaw_gain_1_s > 0):
             raise ValueError(f"autopilot_yaw_gain_1_s must be positive and finite, got {self.autopilot_yaw_gain_1_s!r}")
 
@@ -336,7 +341,8 @@ class Follower:
             self.drag.learn(self.smoother.period_s, vehicle.position_ned_m + vehicle.velocity_ned_m_s * age_s, p[:3], v[:3])
         sp = self.smoother.step()
         # the plan's acceleration plus the drag PX4 would otherwise leave to its slow integrator
-        sp = replace(sp, acceleration_ned_m_s2=self.drag.feed_forward(sp.acceleration_ned_m_s2, sp.velocity_ned_m_s))
+        sp = replace(sp, acceleration_ned_m_s2=self.drag.feed_forward(sp.acceleration_ned_m_s2, sp.velocity_ned_m_s,
+                                                                      cfg.max_setpoint_accel_m_s2))
         self.last_setpoint = sp
         return sp
 

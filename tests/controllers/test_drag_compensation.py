@@ -73,3 +73,21 @@ def test_a_steady_gap_teaches_nothing():
         p = np.array([1.3 * k * 0.02, 0.0, 0.0])
         comp.learn(0.02, p - [0.08, 0, 0], p, np.array([1.3, 0, 0]))
     assert abs(comp.coefficient_1_s - 0.5) < 1e-6
+
+
+def test_the_feed_forward_stays_within_the_cap_and_shortens_only_the_drag():
+    comp = DragCompensation(DragCompensationConfig(initial_1_s=1.0, learn=False))
+    plan = np.array([1.0, 0.5, -0.3])
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        v = rng.uniform(-6.0, 6.0, 3)
+        out = comp.feed_forward(plan, v, max_norm_m_s2=4.5)
+        assert np.all(np.isfinite(out)) and np.linalg.norm(out) <= 4.5 + 1e-9
+        uncapped = comp.feed_forward(plan, v)
+        if np.linalg.norm(uncapped) <= 4.5:
+            assert np.allclose(out, uncapped)  # within the cap: untouched
+        else:
+            drag, sent = uncapped - plan, out - plan
+            assert np.allclose(np.cross(drag, sent), 0.0, atol=1e-9) and drag @ sent >= 0  # the drag, shortened
+    big = np.array([6.0, 0.0, 0.0])  # a plan over the cap itself: scaled to it
+    assert np.allclose(comp.feed_forward(big, np.zeros(3), max_norm_m_s2=4.5), [4.5, 0.0, 0.0])
