@@ -18,9 +18,9 @@ NAN = float("nan")
 _clock_ms = itertools.count(1000, 100)  # a sender's own clock: every fix stamped anew
 
 
-def _send(conn, caps: int, lat_deg: float, lon_deg: float, vel, stamp_ms: int | None = None) -> None:
+def _send(conn, caps: int, lat_deg: float, lon_deg: float, vel, stamp_ms: int | None = None, alt_m: float = 488.0) -> None:
     stamp_ms = next(_clock_ms) if stamp_ms is None else stamp_ms
-    conn.mav.follow_target_send(stamp_ms, caps, int(lat_deg * 1e7), int(lon_deg * 1e7), 488.0,
+    conn.mav.follow_target_send(stamp_ms, caps, int(lat_deg * 1e7), int(lon_deg * 1e7), alt_m,
                                 vel, [NAN] * 3, [1.0, NAN, NAN, NAN], [NAN] * 3, [NAN] * 3, 0)
 
 
@@ -71,9 +71,9 @@ def test_a_resent_fix_is_dropped_by_its_stamp_or_when_a_different_one_follows_it
         stamped = _drain_until(rx, 2, timeout_s=1.0)
         stamped += _drain_until(rx, 1, timeout_s=0.3)  # (nothing more comes)
         # MAVSDK's: all stamped 0
-        _send(tx, 1, 47.3980, 8.5456, [NAN] * 3, stamp_ms=0)
+        _send(tx, 1, 47.3980, 8.5456, [NAN] * 3, stamp_ms=0, alt_m=NAN)  # (no altitude: NaN, which is no copy of itself)
         time.sleep(0.1)
-        _send(tx, 1, 47.3980, 8.5456, [NAN] * 3, stamp_ms=0)  # its timer's copy ...
+        _send(tx, 1, 47.3980, 8.5456, [NAN] * 3, stamp_ms=0, alt_m=NAN)  # its timer's copy ...
         time.sleep(0.2)
         _send(tx, 1, 47.3981, 8.5456, [NAN] * 3, stamp_ms=0)  # ... then the app's next fix: the copy is dropped
         moving = _drain_until(rx, 2, timeout_s=1.0)
