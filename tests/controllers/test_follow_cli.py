@@ -168,8 +168,8 @@ def test_mavsdk_follow_me_drives_follow_and_its_stop_holds_and_its_start_resumes
     caught_up = t > t.max() - 6.0  # some 20 s after the resume
     print(f"following: {dist[following].min():.2f}-{dist[following].max():.2f} m; held: speed max {speed[held].max():.2f} m/s, "
           f"walker {dist[held].max():.1f} m off; last 6 s: {dist[caught_up].min():.2f}-{dist[caught_up].max():.2f} m")
-    # caught up from 14 m: 5.1-5.7 m in most runs, up to 6.2-6.4 m in others, where the drag coefficient
-    # learnt through the catch-up ended at 0.16-0.31 1/s (SIH's is 1; the drone then trails a little)
+    # caught up from 14 m: 5.1-5.7 m in some runs, up to 6.2-6.4 m in others; the drag coefficient learnt
+    # through the catch-up ended at 0.16-0.31 1/s in all (SIH's is 1: the drone trails; docs, known weakness)
     assert caught_up.sum() > 200 and np.all(np.abs(dist[caught_up] - 5.0) < 2.0)
     report = json.loads((tmp_path / "follow.json").read_text())
     # the command's own figures leave the pause out, and its jerk is not taken across it
