@@ -120,10 +120,10 @@ class FollowTargetReceiver:
             vel = None
             if msg.est_capabilities & CAP_VEL and all(math.isfinite(v) for v in msg.vel):
                 vel = (float(msg.vel[0]), float(msg.vel[1]), float(msg.vel[2]))
-            alt = alt if math.isfinite(alt) else math.nan
-            fix = TargetFix(now, lat, lon, alt, vel)
+            known_alt = alt if math.isfinite(alt) else None
+            fix = TargetFix(now, lat, lon, math.nan if known_alt is None else alt, vel)
             with self._lock:  # (NaN is not equal to itself: an unknown altitude enters the comparison as None)
-                self._accept(fix, (int(msg.timestamp), msg.lat, msg.lon, alt if math.isfinite(alt) else None, vel))
+                self._accept(fix, (int(msg.timestamp), msg.lat, msg.lon, known_alt, vel))
 
     def _accept(self, fix: TargetFix, content: tuple) -> None:
         """Queue a fix unless it is a copy of the previous one (the module docstring); lock held.

@@ -159,7 +159,6 @@ class VipEstimator:
         self._speed_change = 0.0
         self._last_posterior: tuple[float, np.ndarray] | None = None
         self._fix_turn_rate = 0.0  # between the last two fixes' velocities (clean sparse fixes' lead)
-        self._fix_turn_t: float | None = None
 
     @property
     def has_fix(self) -> bool:
@@ -227,7 +226,7 @@ class VipEstimator:
             self._recent.append((t_s, pos[:2].copy()))
             # a re-acquired target starts its speed change and turn afresh, not from before the gap
             self._last_posterior, self._speed_change = None, 0.0
-            self._fix_turn_rate, self._fix_turn_t = 0.0, None
+            self._fix_turn_rate = 0.0
             if heading_rad is not None and math.isfinite(heading_rad):
                 self._heading, self._heading_t = float(heading_rad), t_s
             self._fast_heading, self._fast_rate, self._turning, self._turn_share = self._heading, 0.0, False, 0.0
@@ -283,7 +282,6 @@ class VipEstimator:
         Called before _update_speed_change, which moves ``_last_posterior`` on to this fix."""
         cfg = self.config
         v, last = self._x[3:5], self._last_posterior
-        self._fix_turn_t = t_s
         self._fix_turn_rate = 0.0
         if last is None or t_s <= last[0] or min(float(np.linalg.norm(v)), float(np.linalg.norm(last[1]))) < cfg.min_walking_speed_m_s:
             return
@@ -385,8 +383,9 @@ class VipEstimator:
         if dt <= 0.0:
             return
         direction = math.atan2(v[1], v[0])
-        if self.clean_sparse_fixes and walking and self._fix_turn_t is not None:
-            lead_s = min(t_s - self._fix_turn_t + cfg.sparse_turn_lead_s, cfg.sparse_turn_lead_max_s)
+        if self.clean_sparse_fixes and walking and self._last_fix_s is not None:
+            # the rate was measured at the last fix (_update_fix_turn_rate); 0 after a re-acquisition
+            lead_s = min(t_s - self._last_fix_s + cfg.sparse_turn_lead_s, cfg.sparse_turn_lead_max_s)
             direction += self._fix_turn_rate * lead_s
         # noisier fixes -> a noisier velocity direction -> slower headings (the measured noise)
         extra = cfg.heading_time_constant_per_noise_s_m * self.measured_noise_m
