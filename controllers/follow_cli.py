@@ -144,7 +144,7 @@ async def _autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float]]:
 
 
 async def _follow(args: argparse.Namespace) -> int:
-    from controllers.autopilot_limits import with_autopilot_yaw_gain
+    from controllers.autopilot_limits import with_autopilot_gains
     from controllers.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
     from controllers.follow_target import FollowTargetReceiver
     from controllers.follower import (
@@ -196,7 +196,7 @@ async def _follow(args: argparse.Namespace) -> int:
                 await vehicle.takeoff(args.takeoff_altitude_m)
             ground_down = vehicle.state().home.position_ned_m[2]
             ground_down = ground_down if math.isfinite(ground_down) else 0.0
-            cfg = with_autopilot_yaw_gain(FollowerConfig(target_distance_m=args.distance_m, target_height_m=args.height_m,
+            cfg = with_autopilot_gains(FollowerConfig(target_distance_m=args.distance_m, target_height_m=args.height_m,
                                                          follow_angle_deg=args.angle_deg), limit_params)
             follower = Follower(cfg, limits)
             target_h = follower.target_height_above_head_m + cfg.vip.height_m

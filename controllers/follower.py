@@ -334,11 +334,14 @@ class Follower:
                 est = self.estimator.estimate(t_s)
                 self._run_mpc(t_s, est)
             self._aim_at_plan(t_s)
-            p, v, _a = self.smoother.state
-            # telemetry is a few tens of ms old: compare where the vehicle is *now* with the stream
-            # (an old position reads as a lag that grows with speed and would teach too much drag)
-            age_s = min(max(t_s - vehicle.time_s, 0.0), 0.2) if math.isfinite(vehicle.time_s) else 0.0
-            self.drag.learn(self.smoother.period_s, vehicle.position_ned_m + vehicle.velocity_ned_m_s * age_s, p[:3], v[:3])
+        # the learner compares the vehicle's velocity with the stream's (the position estimate
+        # wanders by tenths of a metre over seconds, as slowly as a drag error shows; the velocity
+        # does not), the stream's taken back to the telemetry's time (tens of ms old); holding,
+        # its model of PX4's cascade runs on but nothing is learnt
+        _p, v, a = self.smoother.state
+        age_s = min(max(t_s - vehicle.time_s, 0.0), 0.2) if math.isfinite(vehicle.time_s) else 0.0
+        self.drag.learn(self.smoother.period_s, vehicle.velocity_ned_m_s, v[:3] - a[:3] * age_s,
+                        update=self.state not in (VIP_LOST, STOP))
         sp = self.smoother.step()
         # the plan's acceleration plus the drag PX4 would otherwise leave to its slow integrator
         sp = replace(sp, acceleration_ned_m_s2=self.drag.feed_forward(sp.acceleration_ned_m_s2, sp.velocity_ned_m_s,
@@ -355,6 +358,7 @@ class Follower:
             self.smoother.reset(t_s, vehicle.position_ned_m, vehicle.velocity_ned_m_s, np.zeros(3),
                                 vehicle.yaw_rad if math.isfinite(vehicle.yaw_rad) else float(p[3]))
             self._reset_mpc()
+            self.drag.reset_model()
             self._event(t_s, "reanchored", f"vehicle {gap:.1f} m from its reference: stream restarted from the measured state")
 
     def _reset_mpc(self) -> None:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.autopilot_limits import read_autopilot_limits, with_autopilot_yaw_gain
+from controllers.autopilot_limits import read_autopilot_limits, with_autopilot_gains
 from controllers.camera import CameraModel
 from controllers.follower import FOLLOW, Follower, FollowerConfig, VehicleKinematics
 from mission.cues import RouteTracker, turn_by_turn
@@ -213,7 +213,7 @@ class GuidedWalk:
                 limits, values, failures = await read_autopilot_limits(vehicle)
             except ValueError as exc:
                 raise GuidedWalkError(f"the autopilot's motion limits are unusable: {exc}") from None
-            follower = Follower(with_autopilot_yaw_gain(follower_cfg, values), limits)
+            follower = Follower(with_autopilot_gains(follower_cfg, values), limits)
             if failures:
                 self._event(sim_time(), "flight", f"PX4 defaults for unreadable parameters: {', '.join(failures)}")
             takeoff_alt = follower.target_height_above_head_m + follower.config.vip.height_m

@@ -165,12 +165,14 @@ def test_mavsdk_follow_me_drives_follow_and_its_stop_holds_and_its_start_resumes
     assert held.sum() > 150 and np.all(speed[held] < 0.3)  # braked and held while the walker walked on
     assert all(m == Px4Mode.OFFBOARD for m, h in zip(modes, held) if h)
     assert dist[held].max() > 8.0  # so the resume has ground to make up
-    caught_up = t > t.max() - 6.0  # some 20 s after the resume
+    end = max(ti for ti, m in zip(t, modes) if m == Px4Mode.OFFBOARD)  # the command's own Hold follows
+    caught_up = (t > end - 6.0) & (t <= end)  # some 20 s after the resume
     print(f"following: {dist[following].min():.2f}-{dist[following].max():.2f} m; held: speed max {speed[held].max():.2f} m/s, "
           f"walker {dist[held].max():.1f} m off; last 6 s: {dist[caught_up].min():.2f}-{dist[caught_up].max():.2f} m")
-    # caught up from 14 m: 5.1-5.7 m in some runs, up to 6.2-6.4 m in others; the drag coefficient learnt
-    # through the catch-up ended at 0.16-0.31 1/s in all (SIH's is 1: the drone trails; docs, known weakness)
-    assert caught_up.sum() > 200 and np.all(np.abs(dist[caught_up] - 5.0) < 2.0)
+    # caught up from 14 m: 5.1-5.4 m (the drag learner of before ran down to 0.03-0.31 1/s in the
+    # catch-up, SIH's being 1, and the drone trailed at 5.6-5.8 m for seconds)
+    assert caught_up.sum() > 200 and np.all(np.abs(dist[caught_up] - 5.0) < 1.0)
     report = json.loads((tmp_path / "follow.json").read_text())
+    assert 0.75 < report["drag_coefficient_1_s"] < 1.25
     # the command's own figures leave the pause out, and its jerk is not taken across it
     assert report["setpoint_jerk_peak_m_s3"] < 3.3 and report["setpoint_jerk_rms_m_s3"] < 1.5
