@@ -79,6 +79,7 @@ def fly(via: str, rate_hz: float, drop_resends: bool, estimate_noise_m: float) -
     figures = follow_metrics(log, legs, settle_s=10.0, config=FollowerConfig(target_distance_m=DISTANCE_M, target_height_m=HEIGHT_M))
     figures["jerk_rms_m_s3"] = report.get("setpoint_jerk_rms_m_s3", math.nan)
     figures["jerk_peak_m_s3"] = report.get("setpoint_jerk_peak_m_s3", math.nan)
+    figures["drag_coefficient_1_s"] = report.get("drag_coefficient_1_s", math.nan)  # learnt (SIH: 1)
     return figures, log
 
 
@@ -105,6 +106,7 @@ def main() -> None:
     print(f"{'figure':30s}" + "".join(f"{n:>22s}" for n in names) + f"{'PX4 Follow-Me':>16s}")
     for key in px4:
         print(f"{key:30s}" + "".join(f"{results[n][key]:22.2f}" for n in names) + f"{px4[key]:16.2f}")
+    print(f"{'drag_coefficient_1_s (SIH: 1)':30s}" + "".join(f"{results[n]['drag_coefficient_1_s']:22.2f}" for n in names))
     for n in names:
         beaten = [k for k in px4 if (results[n][k] > px4[k] if k == "distance_min_m" else results[n][k] < px4[k])]
         print(f"{n}: beats PX4's {args.rate:g} Hz column on {len(beaten)} of {len(px4)} figures")

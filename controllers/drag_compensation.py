@@ -65,7 +65,7 @@ class HorizontalLoopGains:
             raise ValueError(f"bad position-loop gains {self!r}")
 
     @classmethod
-    def from_params(cls, values: dict[str, float]) -> "HorizontalLoopGains":
+    def from_params(cls, values: dict[str, float]) -> HorizontalLoopGains:
         """The gains the autopilot reported (missing ones keep PX4's defaults); ValueError if unusable."""
         d = cls()
         return cls(position_p_1_s=values.get("MPC_XY_P", d.position_p_1_s),

@@ -25,7 +25,7 @@ def _fly_zigzag(drag_n_per_m_s: float, compensate: bool, duration_s: float = 80.
     for k in range(int(duration_s / PERIOD_S)):
         t = k * PERIOD_S
         smoother.set_target(corners[int(t // 5.0) % 4], np.zeros(3), np.zeros(3), 0.0, 0.0)
-        p, v, _a = smoother.state
+        _p, v, _a = smoother.state
         comp.learn(PERIOD_S, veh.state.velocity_ned_m_s, v[:3])
         sp = smoother.step()
         acc = comp.feed_forward(sp.acceleration_ned_m_s2, sp.velocity_ned_m_s)
