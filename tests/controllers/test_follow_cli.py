@@ -56,12 +56,13 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     """The walk PX4 Follow-Me was measured on (90 deg turn, stop, restart, U-turn; ~86 s), flown by
     the command over real MAVLink/UDP against PX4's 10 Hz column (px4-facts.md, last section).
 
-    Measured here (two runs): distance RMS 0.38-0.39 m, max 6.11 m, height RMS 0.30 m, yaw
-    2.3 / 10.4-10.5 deg, setpoint jerk peak 2.48-2.50 m/s^3: beaten with a margin the wall-clock run
-    keeps, so asserted against PX4's figures.  The behind angle (18.0-18.2 / 96-97 deg against
-    19 / 98), the minimum distance (3.58-3.64 against 3.6 m), the jerk RMS (0.68 against 0.7) and the
-    time back (6.97-7.06 against 7.4 s) are within a few per cent of PX4's either way and move by as
-    much between runs (the in-process bench compares them exactly, seed by seed), so they are held to
+    Measured here (tenth session): distance RMS 0.34-0.35 m, max 5.99-6.01 m, height RMS 0.06 m
+    (from the landed position), yaw 2.5 / 12.0 deg, setpoint jerk peak 2.44 m/s^3: beaten with a
+    margin the wall-clock run keeps, so asserted against PX4's figures.  The behind angle (17.8-18.1 /
+    95-95.5 deg against 19 / 98), the minimum distance (3.65-3.66 against 3.6 m), the jerk RMS (0.68
+    against 0.7) and the time back (7.14-7.15 against 7.4 s) are within a few per cent of PX4's
+    either way and move by as much between runs (the in-process bench compares them exactly, seed by
+    seed), so they are held to
     10 % of PX4's.
     """
     from mission.geodesy import LocalFrame
@@ -96,10 +97,9 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     assert figures["autopilot_limits"]["MPC_XY_VEL_MAX"] == 8.0
     assert figures["autopilot_limits"]["MPC_JERK_AUTO"] == 4.0
     assert "autopilot limits: MPC_XY_VEL_MAX 8," in out
-    # the mock flies SIH's drag (1 m/s^2 per m/s); its reported position wanders (+-0.15 m, 4 s) while
-    # its controller tracks the truth, which the law partly reads as lag: learnt 1.0-1.6 here, 1.12
-    # with the wander off (the recorded SIH flights wander too: +-0.3 m, truth and estimate together)
-    assert 0.6 < figures["drag_coefficient_1_s"] < 1.9
+    # the mock flies SIH's drag (1 m/s^2 per m/s); its reported position wanders (+-0.15 m, 4 s), which
+    # the first drag law partly read as lag (learnt 1.0-1.6 here); learnt on the velocity error: 1.00
+    assert 0.75 < figures["drag_coefficient_1_s"] < 1.25
     assert sender.walking_since is not None
     assert sender.error is None
     truth = _truth_figures(sender, legs)
@@ -110,6 +110,9 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     assert truth["distance_rms_m"] < px4["distance_rms_m"]
     assert truth["distance_max_m"] < px4["distance_max_m"]
     assert truth["height_rms_m"] < px4["height_rms_m"]
+    # measured from the landed position, not from home (the mock's home is 0.3 m up, as PX4's is
+    # 0.2-0.5 m: height RMS 0.30 m when it was the reference)
+    assert truth["height_rms_m"] < 0.15
     # the yaw led by PX4's yaw lag (no yaw rate goes through MAVSDK's offboard)
     assert truth["yaw_error_rms_deg"] < px4["yaw_error_rms_deg"] and truth["yaw_error_max_deg"] < px4["yaw_error_max_deg"]
     assert figures["setpoint_jerk_peak_m_s3"] < px4["jerk_peak_m_s3"]
