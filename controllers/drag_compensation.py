@@ -78,14 +78,14 @@ class HorizontalLoopGains:
 class DragCompensationConfig:
     """``initial_1_s``: the coefficient before anything is learnt (between the
     real quads' and SIH's values); ``gain_1_s``: how fast it adapts (with the
-    regressor well above ``softening_m_s``, an error in ``c`` decays at this
+    regressor well above ``softening_m``, an error in ``c`` decays at this
     rate); ``learn`` False keeps it fixed."""
 
     initial_1_s: float = 0.5
     gain_1_s: float = 1.0
     min_1_s: float = 0.0
     max_1_s: float = 2.0
-    softening_m: float = 0.2  # normalisation floor of the filtered regressor L'[v] (m/s per 1/s)
+    softening_m: float = 0.2  # normalisation floor of the filtered regressor L'[v] (m: c L'[v] is a velocity)
     loop: HorizontalLoopGains = field(default_factory=HorizontalLoopGains)
     learn: bool = True
 
