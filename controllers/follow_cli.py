@@ -205,7 +205,7 @@ async def _follow(args: argparse.Namespace) -> int:
             if not pending:
                 raise UserError(f"no FOLLOW_TARGET received on {args.target} within {args.first_fix_timeout_s:g} s", 4)
             state = vehicle.state()
-            ground_down = None
+            ground_down, ground_from = None, "the landed position"
             if not state.in_air:
                 ground_down = await _landed_height_down(vehicle)
                 print(f"taking off to {args.takeoff_altitude_m:g} m", flush=True)
@@ -213,7 +213,7 @@ async def _follow(args: argparse.Namespace) -> int:
                 await vehicle.takeoff(args.takeoff_altitude_m)
             if ground_down is None:  # already flying: home is the best reference left
                 home_down = vehicle.state().home.position_ned_m[2]
-                ground_down = home_down if math.isfinite(home_down) else 0.0
+                ground_down, ground_from = (home_down, "home") if math.isfinite(home_down) else (0.0, "the local origin")
             cfg = with_autopilot_gains(FollowerConfig(target_distance_m=args.distance_m, target_height_m=args.height_m,
                                                          follow_angle_deg=args.angle_deg), limit_params)
             follower = Follower(cfg, limits)
@@ -221,8 +221,8 @@ async def _follow(args: argparse.Namespace) -> int:
             # what a sender reading FLW_TGT_* sees: what is flown
             receiver.peer.config = replace(receiver.peer.config, distance_m=follower.target_distance_m, height_m=target_h,
                                            max_tangential_speed_m_s=cfg.max_speed_xy_m_s)
-            print(f"following at {follower.target_distance_m:.2f} m, {target_h:.2f} m high, angle {args.angle_deg:g} deg",
-                  flush=True)
+            print(f"following at {follower.target_distance_m:.2f} m, {target_h:.2f} m high (above {ground_from}, local "
+                  f"down {ground_down:+.2f} m), angle {args.angle_deg:g} deg", flush=True)
             t0 = time.monotonic()
             lost_since = None
             resume_pending = False  # the sender asked to follow again: resume at its next fix
@@ -290,6 +290,7 @@ async def _follow(args: argparse.Namespace) -> int:
             # what the drag feed-forward learnt (1/s; PX4 SIH: 1, real quads ~0.2-0.5)
             figures["drag_coefficient_1_s"] = round(follower.drag.coefficient_1_s, 3)
             figures["autopilot_limits"] = limit_params
+            figures["height_reference"] = {"from": ground_from, "down_m": round(ground_down, 3)}
             figures["end_reason"] = reason
             print(json.dumps(figures, indent=2))
             if args.report:
