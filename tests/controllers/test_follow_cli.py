@@ -62,8 +62,7 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     95-95.5 deg against 19 / 98), the minimum distance (3.65-3.66 against 3.6 m), the jerk RMS (0.68
     against 0.7) and the time back (7.14-7.15 against 7.4 s) are within a few per cent of PX4's
     either way and move by as much between runs (the in-process bench compares them exactly, seed by
-    seed), so they are held to
-    10 % of PX4's.
+    seed), so they are held to 10 % of PX4's.
     """
     from mission.geodesy import LocalFrame
     from sitl import MockAutopilot, SitlConfig
