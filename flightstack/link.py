@@ -52,6 +52,11 @@ class LinkEvent:
     silent_s: float
 
 
+STALL_S = 0.25  # a check this much later than its period: the event loop itself was blocked
+STALL_GRACE_S = 0.25  # time for the HEARTBEATs queued meanwhile to be processed
+MAX_DEFER_S = 1.0  # a stall delays a verdict of loss by at most this much (a loop blocked for good)
+
+
 class LinkMonitor:
     """Declares the link lost after ``timeout_s`` without HEARTBEAT, restored when one returns.
 
@@ -101,13 +106,22 @@ class LinkMonitor:
             self._queues.remove(queue)
 
     async def _run(self) -> None:
+        last_check = time.monotonic()
+        grace_until = -math.inf
         while True:
             await asyncio.sleep(self.check_period_s)
             now = time.monotonic()
+            if now - last_check > self.check_period_s + STALL_S:
+                # Our own event loop was blocked (a planner, a slow callback): the HEARTBEATs that
+                # arrived meanwhile wait in its queue, unprocessed, so their age says nothing about
+                # the link.  Judge again once they are in (a blocked 2 s once read as a lost link).
+                grace_until = now + STALL_GRACE_S
+            last_check = now
             silent = self.cache.state().heartbeat_age_s(now)
             if not math.isfinite(silent):
                 continue  # never heard one yet: connect() handles that case
-            if not self.lost and silent > self.timeout_s:
+            deferred = now < grace_until and silent <= self.timeout_s + MAX_DEFER_S
+            if not self.lost and silent > self.timeout_s and not deferred:
                 self.lost = True
                 self.cache.mark_connected(False)
                 self._emit(LinkEvent(LinkEventKind.LOST, now, silent))
