@@ -54,7 +54,7 @@ class LinkEvent:
 
 STALL_S = 0.25  # a check this much later than its period: the event loop itself was blocked
 STALL_GRACE_S = 0.25  # time for the HEARTBEATs queued meanwhile to be processed
-MAX_DEFER_S = 1.0  # a stall delays a verdict of loss by at most this much (a loop blocked for good)
+MAX_DEFER_S = 2.0  # a stall delays a verdict of loss by at most this much (PX4 HEARTBEATs come at 1 Hz)
 
 
 class LinkMonitor:
