@@ -100,7 +100,8 @@ class DragCompensationConfig:
 
 
 class _CascadeErrorModel:
-    """PX4's horizontal cascade as a linear filter: acceleration disturbance in, position error out.
+    """PX4's horizontal cascade as a linear filter: acceleration disturbance in, the position error
+    and its rate as state (the learner reads the rate).
 
     ``(1 + Kd) e'' = w - Kv Kp e - Kv e' + I``, ``I' = -Ki (Kp e + e')`` per axis (the D term
     acts on the vehicle's acceleration, so the plan's own acceleration enters ``w`` as ``-Kd a``)."""
@@ -114,14 +115,13 @@ class _CascadeErrorModel:
         self.error_rate_m_s = np.zeros(2)
         self.integral_m_s2 = np.zeros(2)
 
-    def step(self, dt_s: float, disturbance_m_s2: np.ndarray) -> np.ndarray:
+    def step(self, dt_s: float, disturbance_m_s2: np.ndarray) -> None:
         g = self.gains
         e, de = self.error_m, self.error_rate_m_s
         dde = (disturbance_m_s2 - g.velocity_p_1_s * (g.position_p_1_s * e + de) + self.integral_m_s2) / (1.0 + g.velocity_d)
         self.integral_m_s2 = self.integral_m_s2 - dt_s * g.velocity_i_1_s2 * (g.position_p_1_s * e + de)
         self.error_rate_m_s = de + dt_s * dde  # semi-implicit Euler: the poles are ~1 rad/s, the step 20 ms
         self.error_m = e + dt_s * self.error_rate_m_s
-        return self.error_m
 
 
 class DragCompensation:
