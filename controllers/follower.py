@@ -19,7 +19,9 @@ event is reported.
 
 States:
 
-``approach``  flying to the follow point (from take-off or after re-acquiring);
+``approach``  flying to the follow point (from take-off or after re-acquiring),
+              round the VIP at the target distance where the drone starts in
+              front or beside (``approach_orbit_speed_m_s``), not through it;
               becomes ``follow`` when within ``approach_done_m`` of it.
 ``follow``    tracking the point of the band behind the VIP.
 ``vip_lost``  no fix for ``vip_lost_after_s``: brake, hold the position and
@@ -137,6 +139,18 @@ class FollowerConfig:
     # SparseFixTuning.orbit_speed_m_s.
     orbit_speed_m_s: float | None = 4.0
     sparse_fix_tuning: SparseFixTuning | None = field(default_factory=SparseFixTuning)  # None: fly 1 Hz fixes as 10 Hz ones
+    # While approaching, the reference starts at the drone's own bearing round the VIP (at the
+    # target distance) and swings towards behind at most this fast, whatever the fixes (their
+    # own orbit speed, above, where they have one).  Why: a drone that starts in front of the
+    # VIP otherwise flies straight at the follow point, through the VIP, and a walker coming
+    # towards it meets it half-way (PX4 Follow-Me's listed failure: it passes within ~1 m).
+    # Closest in the first 15 s, walker coming on at 1.3 m/s from 5 / 8 m ahead: 2.3 / 3.3 m at
+    # 10 Hz -> 3.3 / 4.0 m, 1.6 / 1.4 m at 1 Hz -> 3.4 / 3.8 m; with 1 m of fix noise from 8 m
+    # ahead, ahead-right and front-right 2.0 / 1.4 / 2.3 -> 2.8 / 3.3 / 3.7 m, but from straight
+    # beside 4.5 -> 3.3 m (the noisy heading swings the orbit's goal).  3 and 4 m/s: a little
+    # closer everywhere, no faster behind.  The PX4 walk's figures are unchanged (the drone starts
+    # there in front-right of the walker, 5.7 m off).  None: straight to the follow point.
+    approach_orbit_speed_m_s: float | None = 2.0
     predict_speed_changes: bool = True  # carry the VIP's slowing / speeding up on for MpcConfig.max_predicted_speed_change_s
     # Distance kept in reserve against a stop not yet seen: this share of (VIP speed x the time a
     # stop goes unseen, Follower.stop_detection_delay_s: one fix interval, longer in noisy fixes).
@@ -160,6 +174,10 @@ class FollowerConfig:
             raise ValueError(f"max_setpoint_accel_m_s2 must be positive and finite, got {self.max_setpoint_accel_m_s2!r}")
         if not (math.isfinite(self.autopilot_yaw_gain_1_s) and self.autopilot_yaw_gain_1_s > 0):
             raise ValueError(f"autopilot_yaw_gain_1_s must be positive and finite, got {self.autopilot_yaw_gain_1_s!r}")
+        for name in ("orbit_speed_m_s", "approach_orbit_speed_m_s"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be positive and finite (or None), got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -379,11 +397,16 @@ class Follower:
         return mpc
 
     def _orbit_speed_m_s(self) -> float | None:
+        """How fast the MPC's reference may swing round the VIP (None: straight behind it)."""
         if self.estimator.detects_turns:
-            return self.config.orbit_speed_m_s
-        if self._flies_sparse_fixes():
-            return self.config.sparse_fix_tuning.orbit_speed_m_s
-        return None
+            speed = self.config.orbit_speed_m_s
+        elif self._flies_sparse_fixes():
+            speed = self.config.sparse_fix_tuning.orbit_speed_m_s
+        else:
+            speed = None
+        if speed is None and self.state == APPROACH:
+            return self.config.approach_orbit_speed_m_s
+        return speed
 
     def _run_mpc(self, t_s: float, est: VipEstimate) -> None:
         cfg = self.config

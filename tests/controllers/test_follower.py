@@ -185,6 +185,23 @@ def test_approach_keeps_clear_of_the_vip(walk_runs):
     assert np.linalg.norm(mpc.drone_v[:, :2], axis=1).max() < 4.5  # PX4: 5-6 m/s
 
 
+@pytest.mark.parametrize("rate_hz", [10.0, 1.0])
+def test_a_drone_that_starts_in_front_goes_round_a_walker_coming_towards_it(rate_hz):
+    """Straight to the follow point would be through the VIP, who walks into the drone half-way
+    (without the approach's orbit: closest 3.3 m at 10 Hz, 1.4 m at 1 Hz)."""
+    cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
+    log = run_closed_loop("mpc", [Walk(20.0, 1.3)], seed=0, config=cfg, vip_rate_hz=rate_hz,
+                          start_offset_ned_m=(8.0, 0.0, -5.0), extra_time_s=2.0)  # 8 m ahead of the walker
+    horizontal = np.linalg.norm(log.drone_p[:, :2] - log.vip_p[:, :2], axis=1)
+    reached = [e for e in log.events if e[1] == "state_change" and "approach -> follow" in e[2]]
+    assert reached and reached[0][0] < 12.0  # and it still gets behind in good time
+    approaching = log.t <= reached[0][0]
+    assert horizontal[approaching].min() > 3.5
+    assert horizontal.min() > 3.0  # the walk's end, a stop, included
+    walking_behind = ~approaching & (np.linalg.norm(log.vip_v[:, :2], axis=1) > 1.0)
+    assert np.all(np.abs(horizontal[walking_behind] - 5.0) < 1.0)
+
+
 def test_vip_lost_holds_climbs_reports_and_reacquires():
     legs = [Walk(45.0, 1.3), Turn(40.0, 30.0, 1.2), Walk(20.0, 1.2)]
     log = run_closed_loop("mpc", legs, seed=2, drop_fixes=(20.0, 30.0))
