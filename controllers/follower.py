@@ -22,7 +22,8 @@ States:
 ``approach``  flying to the follow point (from take-off or after re-acquiring),
               round the VIP at the target distance where the drone starts in
               front or beside (``approach_orbit_speed_m_s``), not through it;
-              becomes ``follow`` when within ``approach_done_m`` of it.
+              becomes ``follow`` when within ``approach_done_m`` of it, once
+              the VIP's heading is known (so "behind" is).
 ``follow``    tracking the point of the band behind the VIP.
 ``vip_lost``  no fix for ``vip_lost_after_s``: brake, hold the position and
               climb ``lost_climb_m`` (a higher camera sees a wider area), report;
@@ -437,7 +438,9 @@ class Follower:
             self._plan_need = (np.abs(plan.velocities_ned_m_s[:k + 1]).max(axis=0),
                                np.abs(plan.accelerations_ned_m_s2[:k + 1]).max(axis=0),
                                np.abs(plan.jerks_ned_m_s3[:k]).max(axis=0))
-        if self.state == APPROACH:
+        if self.state == APPROACH and self.estimator.heading_known:
+            # (with an unknown heading "behind" is the noisy velocity's direction: at 1 m of fix
+            # noise the approach was over after 0.7 s, 5 m in front of a walker coming on)
             ref = self.follow_point(est)
             if np.linalg.norm(p[:3] - ref) < cfg.approach_done_m:
                 self._set_state(t_s, FOLLOW, "at the follow point")

@@ -164,6 +164,12 @@ class VipEstimator:
     def has_fix(self) -> bool:
         return self._last_fix_s is not None
 
+    @property
+    def heading_known(self) -> bool:
+        """Whether the heading comes from a walk the filter is sure of (or a fix's heading);
+        until then the estimate's heading is the raw velocity's direction, noise included."""
+        return self._heading is not None
+
     def reset(self) -> None:
         self.__init__(self.config)
 
