@@ -47,10 +47,12 @@ __all__ = [
     "PX4_FOLLOW_ME_NOISY",
     "PdFollower",
     "RunLog",
+    "behind_angle_deg",
     "follow_metrics",
     "log_from_truth",
     "plot_runs",
     "run_closed_loop",
+    "yaw_error_deg",
 ]
 
 #: PX4 Follow-Me on real PX4 SITL (px4-facts.md, last section): FLW_TGT_DST 5 m, FLW_TGT_HT 5 m.
@@ -293,6 +295,23 @@ def log_from_truth(name: str, truth: list, target_distance_m: float, target_heig
                   vip_heading=np.array([s.vip_heading_rad for s in truth]), vip_leg=[s.vip_leg for s in truth])
 
 
+def behind_angle_deg(drone_ned_m: np.ndarray, vip_ned_m: np.ndarray, vip_heading_rad: np.ndarray) -> np.ndarray:
+    """Per sample, the angle (deg, 0..180) between "VIP -> drone" and directly behind the VIP.
+
+    One definition for the simulated runs and ``buddydrone follow``'s report, so the two
+    are judged alike (and as PX4 Follow-Me's table is)."""
+    rel = np.asarray(drone_ned_m)[:, :2] - np.asarray(vip_ned_m)[:, :2]
+    behind = -np.stack([np.cos(vip_heading_rad), np.sin(vip_heading_rad)], axis=1)
+    return np.abs(np.degrees(np.arctan2(behind[:, 0] * rel[:, 1] - behind[:, 1] * rel[:, 0], np.sum(behind * rel, axis=1))))
+
+
+def yaw_error_deg(drone_ned_m: np.ndarray, vip_ned_m: np.ndarray, drone_yaw_rad: np.ndarray) -> np.ndarray:
+    """Per sample, how far (deg, 0..180) the drone's yaw is off the bearing to the VIP."""
+    rel = np.asarray(drone_ned_m)[:, :2] - np.asarray(vip_ned_m)[:, :2]
+    bearing = np.degrees(np.arctan2(-rel[:, 1], -rel[:, 0]))
+    return np.abs(_wrap_deg(np.degrees(drone_yaw_rad) - bearing))
+
+
 def _wrap_deg(x: np.ndarray) -> np.ndarray:
     return (x + 180.0) % 360.0 - 180.0
 
@@ -307,12 +326,8 @@ def follow_metrics(log: RunLog, legs: list, settle_s: float = 10.0, camera: Came
     dist = np.linalg.norm(rel, axis=1)
     height = log.vip_p[:, 2] - log.drone_p[:, 2]
     head = np.stack([np.cos(log.vip_heading), np.sin(log.vip_heading)], axis=1)
-    behind = -head
-    cross = behind[:, 0] * rel[:, 1] - behind[:, 1] * rel[:, 0]
-    dot = np.sum(behind * rel, axis=1)
-    behind_angle = np.abs(np.degrees(np.arctan2(cross, dot)))
-    bearing = np.degrees(np.arctan2(-rel[:, 1], -rel[:, 0]))
-    yaw_err = np.abs(_wrap_deg(np.degrees(log.drone_yaw) - bearing))
+    behind_angle = _behind_angle(log)
+    yaw_err = _yaw_error(log)
     dt = np.diff(log.t)
     jerk = np.linalg.norm(np.diff(log.drone_a[:, :2], axis=0), axis=1) / dt
     mj = m[1:]
@@ -421,12 +436,8 @@ def plot_runs(logs: list[RunLog], metrics: list[dict], path: str, title: str = "
 
 
 def _behind_angle(log: RunLog) -> np.ndarray:
-    rel = log.drone_p[:, :2] - log.vip_p[:, :2]
-    behind = -np.stack([np.cos(log.vip_heading), np.sin(log.vip_heading)], axis=1)
-    return np.abs(np.degrees(np.arctan2(behind[:, 0] * rel[:, 1] - behind[:, 1] * rel[:, 0], np.sum(behind * rel, axis=1))))
+    return behind_angle_deg(log.drone_p, log.vip_p, log.vip_heading)
 
 
 def _yaw_error(log: RunLog) -> np.ndarray:
-    rel = log.drone_p[:, :2] - log.vip_p[:, :2]
-    bearing = np.degrees(np.arctan2(-rel[:, 1], -rel[:, 0]))
-    return np.abs(_wrap_deg(np.degrees(log.drone_yaw) - bearing))
+    return yaw_error_deg(log.drone_p, log.vip_p, log.drone_yaw)

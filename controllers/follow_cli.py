@@ -96,6 +96,8 @@ def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: floa
     three times measures the estimator, not the flight; the acceleration
     setpoints also carry the drag feed-forward, which is thrust, not motion).
     """
+    from controllers.evaluation import behind_angle_deg, yaw_error_deg
+
     following = np.array([r[6] for r in rows], dtype=bool)
     if following.sum() < 10:
         return {}
@@ -110,13 +112,10 @@ def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: floa
     yaw = np.array([r[2] for r in rows])
     vp = np.array([r[4] for r in rows])
     head = np.array([r[5] for r in rows])
-    rel = dp[:, :2] - vp[:, :2]
-    dist = np.linalg.norm(rel, axis=1)
+    dist = np.linalg.norm(dp[:, :2] - vp[:, :2], axis=1)
     height = vp[:, 2] - dp[:, 2]
-    behind = -np.stack([np.cos(head), np.sin(head)], axis=1)
-    ang = np.abs(np.degrees(np.arctan2(behind[:, 0] * rel[:, 1] - behind[:, 1] * rel[:, 0], np.sum(behind * rel, axis=1))))
-    bearing = np.degrees(np.arctan2(-rel[:, 1], -rel[:, 0]))
-    yaw_err = np.abs((np.degrees(yaw) - bearing + 180.0) % 360.0 - 180.0)
+    ang = behind_angle_deg(dp, vp, head)
+    yaw_err = yaw_error_deg(dp, vp, yaw)
     return {
         "samples": len(t), "duration_s": float(t[-1] - t[0]),
         "distance_rms_m": float(np.sqrt(np.mean((dist - target_d) ** 2))), "distance_min_m": float(dist.min()),
