@@ -63,6 +63,10 @@ log = logging.getLogger(__name__)
 
 APPROACH, FOLLOW, VIP_LOST, STOP = "approach", "follow", "vip_lost", "stop"
 
+#: A VIP not yet seen walking whose estimated speed is below this has no direction to be
+#: followed from (clean fixes show a walker's start within ~0.2 s at 10 Hz, one fix at 1 Hz).
+_NO_DIRECTION_BELOW_M_S = 0.1
+
 
 @dataclass(frozen=True)
 class SparseFixTuning:
@@ -146,8 +150,8 @@ class FollowerConfig:
     # VIP otherwise flies straight at the follow point, through the VIP, and a walker coming
     # towards it meets it half-way (PX4 Follow-Me's listed failure: it passes within ~1 m).
     # Closest in the first 15 s, walker coming on at 1.3 m/s from 5 / 8 m ahead: 2.3 / 3.3 m at
-    # 10 Hz -> 3.3 / 4.0 m, 1.6 / 1.4 m at 1 Hz -> 3.4 / 3.8 m; with 1 m of fix noise from 8 m
-    # ahead, ahead-right and front-right 2.0 / 1.4 / 2.3 -> 2.8 / 3.3 / 3.7 m, but from straight
+    # 10 Hz -> 3.3 / 3.9 m, 1.6 / 1.4 m at 1 Hz -> 3.1 / 3.1 m; with 1 m of fix noise from 8 m
+    # ahead, ahead-right and front-right 2.0 / 1.4 / 2.3 -> 3.0 / 3.3 / 3.7 m, but from straight
     # beside 4.5 -> 3.3 m (the noisy heading swings the orbit's goal).  3 and 4 m/s: a little
     # closer everywhere, no faster behind.  The PX4 walk's figures are unchanged (the drone starts
     # there in front-right of the walker, 5.7 m off).  None: straight to the follow point.
@@ -159,6 +163,13 @@ class FollowerConfig:
     # with 0.3 x 1.3 m/s x 1 s = 0.4 m in reserve 3.5 m; 1 m of noise at 10 Hz: 2.5 -> 2.8 m).
     # Clean 10 Hz fixes: 8 cm; a standing VIP gets none.
     fix_gap_reserve_share: float = 0.3
+    # ... and where even the unseen closing (VIP speed x that time) would bring the drone nearer
+    # than this (or than half the target distance, if less), the reserve takes all the rest.
+    # Why: fixes that tell a stop seconds late (1 Hz with 1 m of noise: ~3 s, 3.9 m at 1.3 m/s)
+    # ran the drone to 2.3 / 2.5 / 1.4 m of a VIP who had stopped (seeds 1-3; 4.1 on seed 0), now
+    # 3.2 / 3.1 / 2.6 m (4.5); the PX4 walk's columns (at most 1.4 s unseen) do not reach it and
+    # are unchanged.
+    unseen_stop_floor_m: float = 2.5
     # PX4's attitude loop follows a yaw setpoint with gain MC_YAW_P (1/s), so a yaw moving at rate
     # r is tracked r / MC_YAW_P behind; MAVSDK's offboard setpoints carry no yaw rate, so
     # yaw_setpoint_without_rate() sends the yaw that far ahead instead (``follow`` reads MC_YAW_P).
@@ -175,6 +186,8 @@ class FollowerConfig:
             raise ValueError(f"max_setpoint_accel_m_s2 must be positive and finite, got {self.max_setpoint_accel_m_s2!r}")
         if not (math.isfinite(self.autopilot_yaw_gain_1_s) and self.autopilot_yaw_gain_1_s > 0):
             raise ValueError(f"autopilot_yaw_gain_1_s must be positive and finite, got {self.autopilot_yaw_gain_1_s!r}")
+        if not (math.isfinite(self.unseen_stop_floor_m) and self.unseen_stop_floor_m >= 0):
+            raise ValueError(f"unseen_stop_floor_m must be finite and >= 0, got {self.unseen_stop_floor_m!r}")
         for name in ("orbit_speed_m_s", "approach_orbit_speed_m_s"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v > 0):
@@ -495,12 +508,34 @@ class Follower:
         return max(dt, (48.0 * dt * sigma**2 / speed**2) ** (1.0 / 3.0))
 
     def _planned_distance_m(self, est: VipEstimate) -> float:
-        """The target distance plus the reserve for a stop not yet seen (FollowerConfig)."""
-        reserve = self.config.fix_gap_reserve_share * est.speed_m_s * self.stop_detection_delay_s(est.speed_m_s)
-        return self.target_distance_m + min(reserve, 1.0)
+        """The target distance plus the reserve for a stop not yet seen (FollowerConfig).
+
+        Two parts: a share of what the drone closes in while the stop goes unseen (capped at
+        1 m: the tuned trade against the distance figures), and, where that closing would
+        still bring it nearer than ``unseen_stop_floor_m``, all the rest (fixes that tell a
+        stop late: 1 Hz with 1 m of noise, ~3 s)."""
+        cfg = self.config
+        speed = est.speed_m_s
+        closing = speed * self.stop_detection_delay_s(speed)
+        floor = min(cfg.unseen_stop_floor_m, 0.5 * self.target_distance_m)
+        reserve = min(cfg.fix_gap_reserve_share * closing, 1.0) + max(0.0, closing - (self.target_distance_m - floor))
+        return self.target_distance_m + reserve
 
     def _reference_heading(self, est: VipEstimate) -> float:
-        """The direction the follow point is placed against (behind = the VIP's heading)."""
+        """The direction the follow point is placed against (behind = the VIP's heading).
+
+        Until the VIP has been seen walking (``VipEstimator.heading_known``) it has no heading,
+        and the estimate's is the raw velocity's direction: for a VIP standing from the start
+        the direction of its last centimetres of estimated motion, which swung the follow point
+        round it and the drone after it (5 m in front, clean fixes: 6.4 m flown in 25 s at
+        10 Hz, 13.9 m at 1 Hz).  While that speed is below _NO_DIRECTION_BELOW_M_S the follow
+        point is where the drone already is, at the target distance.  (Noisy fixes give a
+        standing VIP a speed above it, and their drift is left as it was.)"""
+        if (not self.estimator.heading_known and est.speed_m_s < _NO_DIRECTION_BELOW_M_S
+                and self.smoother.initialised):
+            rel = est.position_ned_m[:2] - self.smoother.state[0][:2]
+            if float(np.hypot(*rel)) > 0.5:
+                return math.atan2(rel[1], rel[0])
         return est.heading_rad + math.radians(self.config.follow_angle_deg - 180.0)
 
     def follow_point(self, est: VipEstimate) -> np.ndarray:

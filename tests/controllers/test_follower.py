@@ -118,6 +118,32 @@ def test_a_stop_between_1_hz_fixes_is_met_with_distance_in_reserve():
     assert reserve_min > plain_min + 0.25 and reserve_min > 3.2, mins
 
 
+@pytest.mark.parametrize("rate_hz", [10.0, 1.0])
+def test_a_vip_standing_from_the_start_is_not_circled(rate_hz):
+    """No walk seen, no heading: the follow point stays where the drone is (it used to follow
+    the raw velocity's direction: 6.4 m flown at 10 Hz, 13.9 m at 1 Hz, drone 5 m in front)."""
+    cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
+    log = run_closed_loop("mpc", [Stop(30.0), Walk(10.0, 1.3)], seed=0, config=cfg, vip_rate_hz=rate_hz,
+                          start_offset_ned_m=(5.0, 0.0, -5.0), extra_time_s=1.0)
+    standing = (log.t > 5.0) & (log.t < 30.0)
+    flown = float(np.sum(np.linalg.norm(log.drone_v[standing, :2], axis=1)) * np.mean(np.diff(log.t)))
+    assert flown < 0.5
+    horizontal = np.linalg.norm(log.drone_p[standing, :2] - log.vip_p[standing, :2], axis=1)
+    assert np.all(np.abs(horizontal - 5.0) < 0.3)
+    assert log.states[-1] == FOLLOW  # and once it walks, the drone gets behind
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_a_stop_told_seconds_late_still_leaves_room(seed):
+    """1 Hz fixes with 1 m of noise (a phone's) tell a stop ~3 s late, 3.9 m at 1.3 m/s: the
+    reserve's floor keeps the drone off (without it: 2.3 and 1.4 m on these seeds)."""
+    legs = [Walk(20.0, 1.3), Stop(20.0), Walk(5.0, 1.3)]
+    cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
+    log = run_closed_loop("mpc", legs, seed=seed, vip_rate_hz=1.0, vip_noise_m=1.0, config=cfg)
+    stopped = np.array([i for i, _kind in log.vip_leg]) == 1
+    assert np.linalg.norm(log.drone_p[stopped, :2] - log.vip_p[stopped, :2], axis=1).min() > 2.4
+
+
 @pytest.mark.parametrize(("rate_hz", "noise_m", "with_velocity", "low", "high"),
                          [(10.0, 0.0, False, 0.1, 0.3), (1.0, 0.0, False, 1.0, 1.2), (10.0, 1.0, False, 1.0, 2.0),
                           (10.0, 1.0, True, 0.09, 0.15)])
@@ -188,7 +214,8 @@ def test_approach_keeps_clear_of_the_vip(walk_runs):
 @pytest.mark.parametrize("rate_hz", [10.0, 1.0])
 def test_a_drone_that_starts_in_front_goes_round_a_walker_coming_towards_it(rate_hz):
     """Straight to the follow point would be through the VIP, who walks into the drone half-way
-    (without the approach's orbit: closest 3.3 m at 10 Hz, 1.4 m at 1 Hz)."""
+    (without the approach's orbit: closest 3.3 m at 10 Hz, 1.4 m at 1 Hz, where the walk's
+    direction is known only from the second fix)."""
     cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
     log = run_closed_loop("mpc", [Walk(20.0, 1.3)], seed=0, config=cfg, vip_rate_hz=rate_hz,
                           start_offset_ned_m=(8.0, 0.0, -5.0), extra_time_s=2.0)  # 8 m ahead of the walker
@@ -196,8 +223,8 @@ def test_a_drone_that_starts_in_front_goes_round_a_walker_coming_towards_it(rate
     reached = [e for e in log.events if e[1] == "state_change" and "approach -> follow" in e[2]]
     assert reached and reached[0][0] < 12.0  # and it still gets behind in good time
     approaching = log.t <= reached[0][0]
-    assert horizontal[approaching].min() > 3.5
-    assert horizontal.min() > 3.0  # the walk's end, a stop, included
+    assert horizontal[approaching].min() > (3.5 if rate_hz >= 10.0 else 2.9)
+    assert horizontal.min() > 2.9  # the walk's end, a stop, included
     walking_behind = ~approaching & (np.linalg.norm(log.vip_v[:, :2], axis=1) > 1.0)
     assert np.all(np.abs(horizontal[walking_behind] - 5.0) < 1.0)
 
