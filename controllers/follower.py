@@ -513,13 +513,16 @@ class Follower:
         Two parts: a share of what the drone closes in while the stop goes unseen (capped at
         1 m: the tuned trade against the distance figures), and, where that closing would
         still bring it nearer than ``unseen_stop_floor_m``, all the rest (fixes that tell a
-        stop late: 1 Hz with 1 m of noise, ~3 s)."""
+        stop late: 1 Hz with 1 m of noise, ~3 s), up to the band's far bound."""
         cfg = self.config
         speed = est.speed_m_s
         closing = speed * self.stop_detection_delay_s(speed)
         floor = min(cfg.unseen_stop_floor_m, 0.5 * self.target_distance_m)
-        reserve = min(cfg.fix_gap_reserve_share * closing, 1.0) + max(0.0, closing - (self.target_distance_m - floor))
-        return self.target_distance_m + reserve
+        share = min(cfg.fix_gap_reserve_share * closing, 1.0)
+        rest = max(0.0, closing - (self.target_distance_m - floor))
+        # not beyond the band's far safety bound (fixes sparse and noisy enough ask for any distance)
+        rest = min(rest, max(0.0, cfg.band.d_max_safe_m - self.target_distance_m - share))
+        return self.target_distance_m + share + rest
 
     def _reference_heading(self, est: VipEstimate) -> float:
         """The direction the follow point is placed against (behind = the VIP's heading).
