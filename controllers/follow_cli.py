@@ -157,6 +157,29 @@ async def _autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float]]:
     return limits, values
 
 
+async def _leave_holding(vehicle) -> None:
+    """On any way out after an error: a vehicle in the air is left in Hold (or whatever a pilot,
+    GCS or failsafe chose), and the user is told which."""
+    from flightstack import FlightMode, FlightstackError
+
+    state = vehicle.state()
+    if not (state.armed and state.in_air):
+        print(f"vehicle on the ground ({'armed' if state.armed else 'disarmed'})", flush=True)
+        return
+    safe = (FlightMode.HOLD, FlightMode.LAND, FlightMode.RETURN_TO_LAUNCH)
+    if state.flight_mode not in safe and state.flight_mode != FlightMode.OFFBOARD:
+        print(f"vehicle in {state.flight_mode.value}, chosen by the pilot, GCS or failsafe: left to it", flush=True)
+        return
+    if state.flight_mode == FlightMode.OFFBOARD:  # our session is gone: never leave OFFBOARD to the loss failsafe
+        try:
+            state = await vehicle.hold()
+        except FlightstackError as exc:
+            print(f"could not switch to Hold ({exc}): PX4's offboard-loss failsafe takes over", flush=True)
+            return
+    height = state.global_position.relative_altitude_m
+    print(f"vehicle left in {state.flight_mode.value}, {height:.1f} m above home", flush=True)
+
+
 async def _follow(args: argparse.Namespace) -> int:
     from controllers.autopilot_limits import with_autopilot_gains
     from controllers.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
@@ -215,7 +238,8 @@ async def _follow(args: argparse.Namespace) -> int:
                 ground_down, ground_from = (home_down, "home") if math.isfinite(home_down) else (0.0, "the local origin")
             cfg = with_autopilot_gains(FollowerConfig(target_distance_m=args.distance_m, target_height_m=args.height_m,
                                                          follow_angle_deg=args.angle_deg), limit_params)
-            follower = Follower(cfg, limits)
+            # building the MPC takes ~1 s of CPU: off the event loop, so telemetry and the link monitor run on
+            follower = await asyncio.to_thread(Follower, cfg, limits)
             target_h = follower.target_height_above_head_m + cfg.vip.height_m
             # what a sender reading FLW_TGT_* sees: what is flown
             receiver.peer.config = replace(receiver.peer.config, distance_m=follower.target_distance_m, height_m=target_h,
@@ -295,7 +319,11 @@ async def _follow(args: argparse.Namespace) -> int:
             if args.report:
                 Path(args.report).write_text(json.dumps(figures, indent=2), encoding="utf-8")
         except FlightstackError as exc:
+            await _leave_holding(vehicle)
             raise UserError(f"flight stack: {exc}", 5) from exc
+        except BaseException:
+            await _leave_holding(vehicle)
+            raise
         finally:
             await vehicle.close()
     finally:

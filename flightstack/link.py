@@ -45,7 +45,7 @@ class LinkEventKind(Enum):
 
 @dataclass(frozen=True)
 class LinkEvent:
-    """A change of link state; ``silent_s`` is how long no HEARTBEAT had arrived."""
+    """A change of link state; ``silent_s`` is how long nothing had arrived from the autopilot."""
 
     kind: LinkEventKind
     monotonic_s: float
@@ -58,7 +58,7 @@ MAX_DEFER_S = 2.0  # a stall delays a verdict of loss by at most this much (PX4 
 
 
 class LinkMonitor:
-    """Declares the link lost after ``timeout_s`` without HEARTBEAT, restored when one returns.
+    """Declares the link lost after ``timeout_s`` in which nothing was heard, restored when telemetry returns.
 
     MAVSDK's own "disconnected" comes after a fixed 3 s; our timeout is the
     caller's (PX4 users often want 1-2 s).  Subscribers get every event from
@@ -117,7 +117,7 @@ class LinkMonitor:
                 # the link.  Judge again once they are in (a blocked 2 s once read as a lost link).
                 grace_until = now + STALL_GRACE_S
             last_check = now
-            silent = self.cache.state().heartbeat_age_s(now)
+            silent = self.cache.state().silence_s(now)
             if not math.isfinite(silent):
                 continue  # never heard one yet: connect() handles that case
             deferred = now < grace_until and silent <= self.timeout_s + MAX_DEFER_S

@@ -68,6 +68,9 @@ class OffboardConfig:
     ``mode_timeout_s``: how long to wait for telemetry to show a mode change.
     ``stop_on_link_loss``: stop commanding when the link monitor declares the
     link lost (PX4's own failsafe then takes over); False leaves it to the caller.
+    ``fresh_position_s``: the "hold here" first setpoint needs a local position
+    at most this old (PX4 sends LOCAL_POSITION_NED at 30 Hz on the API link),
+    waiting that long for one.
     """
 
     rate_hz: float = 50.0
@@ -75,6 +78,7 @@ class OffboardConfig:
     mode_timeout_s: float = 4.0
     exit_action: ExitAction = ExitAction.HOLD
     stop_on_link_loss: bool = True
+    fresh_position_s: float = 1.0
     fence: Geofence = field(default_factory=Geofence)
     keep_send_times: int = 200_000
 
@@ -85,6 +89,8 @@ class OffboardConfig:
             raise ValueError(f"prestream_s must be within [0, 10], got {self.prestream_s}")
         if not (math.isfinite(self.mode_timeout_s) and self.mode_timeout_s > 0):
             raise ValueError(f"mode_timeout_s must be positive, got {self.mode_timeout_s}")
+        if not (math.isfinite(self.fresh_position_s) and self.fresh_position_s > 0):
+            raise ValueError(f"fresh_position_s must be positive, got {self.fresh_position_s}")
 
 
 @dataclass(frozen=True)
@@ -234,18 +240,13 @@ class OffboardSession:
 
     # --- lifecycle -------------------------------------------------------------------------------
     async def __aenter__(self) -> Self:
-        state = self._cache.state()
-        if not state.armed:
-            raise CommandRejected("offboard needs an armed vehicle: arm and take off first")
-        if self._link is not None and self._link.lost:
-            raise CommandRejected("the link to the autopilot is lost: not starting offboard")
-        initial = self._initial
-        if initial is None:
-            if not math.isfinite(state.age_s()) or state.age_s() > 1.0:
-                raise CommandRejected("no fresh local position: cannot hold the current position in offboard")
-            yaw = state.yaw_rad if math.isfinite(state.yaw_rad) else 0.0
-            initial = Setpoint(position_ned_m=state.position_ned_m, yaw_rad=yaw)
-        await self.set(initial.position_ned_m, initial.velocity_ned_m_s, initial.acceleration_ned_m_s2, initial.yaw_rad)
+        try:
+            initial = await self._initial_setpoint()
+            await self.set(initial.position_ned_m, initial.velocity_ned_m_s, initial.acceleration_ned_m_s2,
+                           initial.yaw_rad)
+        except BaseException:
+            await self._end("offboard could not start")  # never a half-built session for close() to "leave"
+            raise
         started_s = time.monotonic()
         # A plugin of our own: destroying it is the only way to end MAVSDK's 20 Hz re-send of the
         # last setpoint without a mode command (which would override a pilot who took over).
@@ -291,12 +292,47 @@ class OffboardSession:
         return False
 
     # --- internals ------------------------------------------------------------------------------
+    async def _initial_setpoint(self) -> Setpoint:
+        """``initial``, or "hold here, keep heading" from a position at most ``fresh_position_s`` old.
+
+        Why wait instead of reading one snapshot: telemetry reaches the cache
+        through the event loop, so right after the caller blocked it (building
+        a solver, loading a model) the snapshot is as old as the block even
+        though PX4 streams on, and the callbacks that refresh it are queued
+        behind the check.  Real PX4 with a ground station connected showed
+        exactly that (``buddydrone follow``: 4 of 4 refused).  A position that
+        stays stale for ``fresh_position_s`` after the loop runs again is a
+        real loss and is refused.
+        """
+        state = self._cache.state()
+        if not state.armed:
+            raise CommandRejected("offboard needs an armed vehicle: arm and take off first")
+        if self._link is not None and self._link.lost:
+            raise CommandRejected("the link to the autopilot is lost: not starting offboard")
+        if self._initial is not None:
+            return self._initial
+        limit_s = self.config.fresh_position_s
+        fresh = await self._cache.wait_for(lambda s: s.age_s() <= limit_s, limit_s)
+        if fresh is None:
+            age = self._cache.state().age_s()
+            raise CommandRejected(f"no fresh local position (the last is {age:.1f} s old): "
+                                  "cannot hold the current position in offboard")
+        yaw = fresh.yaw_rad if math.isfinite(fresh.yaw_rad) else 0.0
+        return Setpoint(position_ned_m=fresh.position_ned_m, yaw_rad=yaw)
+
     def _raise_if_ended(self) -> None:
         if self._ended.is_set():
             raise OffboardSessionEnded(self.end_reason or "session closed")
 
     async def _leave_safely(self) -> None:
-        """Hold (or land) while still streaming, then stop: no gap for the failsafe."""
+        """Hold (or land) while still streaming, then stop: no gap for the failsafe.
+
+        A session that never streamed (it failed before its plugin existed)
+        commanded nothing, so it leaves the vehicle as it was.
+        """
+        if self._offboard is None:
+            await self._end(self.end_reason or "session never started streaming")
+            return
         self._closing = True
         since = time.monotonic()
         if self.config.exit_action is ExitAction.LAND:
@@ -350,7 +386,7 @@ class OffboardSession:
             while self.active:
                 event = await queue.get()
                 if event.kind is LinkEventKind.LOST:
-                    self._stop_commanding(f"link lost ({event.silent_s:.1f} s without HEARTBEAT); PX4's failsafe takes over")
+                    self._stop_commanding(f"link lost ({event.silent_s:.1f} s without telemetry); PX4's failsafe takes over")
                     return
         finally:
             self._link.forget(queue)

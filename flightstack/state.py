@@ -148,6 +148,19 @@ class VehicleState:
         now = time.monotonic() if now_s is None else now_s
         return now - self.heartbeat_stamp_s if math.isfinite(self.heartbeat_stamp_s) else math.inf
 
+    def silence_s(self, now_s: float | None = None) -> float:
+        """Seconds since anything was heard from the autopilot: HEARTBEAT, position or attitude (inf if never).
+
+        Why not the HEARTBEAT alone: PX4 sends it at 1 Hz, so one lost packet on
+        a radio is a 2 s gap, and real PX4 SITL on this 2-core machine runs at
+        0.7x real time (a HEARTBEAT every 1.46 s of wall time): a 1.5 s timeout
+        on HEARTBEATs read a healthy link as lost. Position (30 Hz) and attitude
+        (100 Hz) come on the same link and prove it just as well.
+        """
+        now = time.monotonic() if now_s is None else now_s
+        stamps = [s for s in (self.heartbeat_stamp_s, self.position_stamp_s, self.attitude_stamp_s) if math.isfinite(s)]
+        return now - max(stamps) if stamps else math.inf
+
     @property
     def height_above_home_m(self) -> float:
         """Local-frame height above home (positive up); NaN until both are known."""
