@@ -12,8 +12,8 @@ computed from telemetry and the target fixes.  The setpoint stream stays
 within the autopilot's own limits (MPC_XY_VEL_MAX, MPC_ACC_HOR, MPC_JERK_AUTO
 ..., read from it over the parameter protocol).
 
-Why the height is measured from the ground the drone took off from (its landed
-position; home if it was already flying) and not from the target's altitude:
+Why the height is measured from the ground the drone took off from (flightstack's
+``VehicleState.ground_down_m``: its landed position; home if it was already flying) and not from the target's altitude:
 a phone's GPS altitude wanders by metres, and PX4 Follow-Me's frozen height
 reference is one of its measured failures; the VIP walks on that ground.
 """
@@ -127,21 +127,6 @@ def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: floa
     }
 
 
-async def _landed_height_down(vehicle, duration_s: float = 1.0) -> float | None:
-    """The local down coordinate of the ground the vehicle stands on (median over ``duration_s``).
-
-    Why not HOME_POSITION: PX4's home sits 0.2-0.5 m off the local frame's ground (EKF origin
-    and home differ; SIH hovering at 2.67 m true read 2.56 m above the landed position but
-    2.30 m above home), and the VIP walks on the ground the drone took off from."""
-    downs = []
-    for _ in range(max(1, round(duration_s / 0.1))):
-        down = vehicle.state().position_ned_m[2]
-        if math.isfinite(down):
-            downs.append(down)
-        await asyncio.sleep(0.1)
-    return float(np.median(downs)) if downs else None
-
-
 async def _autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float]]:
     """The stream's limits from the autopilot's own parameters (see controllers.autopilot_limits)."""
     from controllers.autopilot_limits import read_autopilot_limits
@@ -226,16 +211,15 @@ async def _follow(args: argparse.Namespace) -> int:
                 pending = receiver.drain()
             if not pending:
                 raise UserError(f"no FOLLOW_TARGET received on {args.target} within {args.first_fix_timeout_s:g} s", 4)
-            state = vehicle.state()
-            ground_down, ground_from = None, "the landed position"
-            if not state.in_air:
-                ground_down = await _landed_height_down(vehicle)
+            if not vehicle.state().in_air:
                 print(f"taking off to {args.takeoff_altitude_m:g} m", flush=True)
                 await vehicle.arm()
                 await vehicle.takeoff(args.takeoff_altitude_m)
-            if ground_down is None:  # already flying: home is the best reference left
-                home_down = vehicle.state().home.position_ned_m[2]
-                ground_down, ground_from = (home_down, "home") if math.isfinite(home_down) else (0.0, "the local origin")
+            # the VIP walks on the ground the drone took off from (flightstack's one definition of height)
+            state = vehicle.state()
+            ground_down, ground_from = state.ground_down_m, state.ground_source
+            if not math.isfinite(ground_down):
+                ground_down, ground_from = 0.0, "the local origin"
             cfg = with_autopilot_gains(FollowerConfig(target_distance_m=args.distance_m, target_height_m=args.height_m,
                                                          follow_angle_deg=args.angle_deg), limit_params)
             # building the MPC takes ~1 s of CPU: off the event loop, so telemetry and the link monitor run on

@@ -120,11 +120,18 @@ class Missions:
         await self._set_mode("pause mission", self._raw.pause_mission, FlightMode.HOLD)
 
     async def progress(self) -> AsyncIterator[MissionProgress]:
-        """Each change of the current item, until the last item has been reached."""
+        """Each change of the current item, until the last item has been reached.
+
+        MAVSDK reports ``current == total`` once PX4's MISSION_CURRENT says the
+        mission is complete (``mission_state`` COMPLETE; real PX4 ending on a
+        LAND item: ``is_mission_finished`` stays False there), else the last
+        item's seq with ``is_mission_finished`` True; either ends the stream.
+        """
         last = None
         async for p in self._raw.subscribe_mission_progress():
             current, total = int(p.current), int(p.total)
-            finished = total > 0 and current >= total - 1 and bool(await self._raw.is_mission_finished())
+            finished = total > 0 and (current >= total or (
+                current == total - 1 and bool(await self._raw.is_mission_finished())))
             item = MissionProgress(current, total, finished)
             if item != last:
                 last = item

@@ -192,7 +192,7 @@ class OffboardSession:
         try:
             sp = make_setpoint(position_ned_m, velocity_ned_m_s, acceleration_ned_m_s2, yaw_rad)
             state = self._cache.state()
-            check_setpoint(sp, self.config.fence, state.home.position_ned_m, state.position_ned_m)
+            check_setpoint(sp, self.config.fence, state.fence_reference_ned_m, state.position_ned_m)
         except SetpointRejected as exc:
             self.refused.append(exc.reason)
             log.warning("%s", exc)
@@ -396,7 +396,8 @@ class OffboardSession:
         if sp.position_ned_m is not None or sp.velocity_ned_m_s is None:
             return sp
         state = self._cache.state()
-        if velocity_leaves_fence(sp.velocity_ned_m_s, self.config.fence, state.home.position_ned_m, state.position_ned_m):
+        if velocity_leaves_fence(sp.velocity_ned_m_s, self.config.fence, state.fence_reference_ned_m,
+                                 state.position_ned_m):
             self.fence_guard_trips += 1
             log.warning("velocity setpoint would leave the geofence: holding position instead")
             hold = Setpoint(position_ned_m=state.position_ned_m, yaw_rad=sp.yaw_rad)

@@ -44,11 +44,15 @@ SUPPORTED_KINDS = ("position", "velocity", "acceleration", "position+velocity", 
 
 @dataclass(frozen=True)
 class Geofence:
-    """Limits every setpoint must respect; heights are above home, positive up.
+    """Limits every setpoint must respect; heights are above the take-off ground, positive up.
 
     The fence is a vertical cylinder of ``max_horizontal_distance_m`` around
     ``center_ne_m`` (local NED north/east; None: home) between
-    ``min_height_m`` and ``max_height_m``.  Velocity setpoints are projected
+    ``min_height_m`` and ``max_height_m``. The methods take the fence's
+    reference, ``reference_ned_m`` = (home north, home east, the take-off
+    ground's down: :attr:`flightstack.VehicleState.fence_reference_ned_m`);
+    heights never ride on HOME_POSITION's altitude, which real PX4 moves by
+    1-2 m in the minutes after take-off.  Velocity setpoints are projected
     ``velocity_lookahead_s`` ahead and refused if that point is outside the
     fence and further out than the vehicle already is.
     """
@@ -71,22 +75,22 @@ class Geofence:
         if not (math.isfinite(self.min_height_m) and self.min_height_m < self.max_height_m):
             raise ValueError(f"Geofence.min_height_m must be finite and below max_height_m, got {self.min_height_m}")
 
-    def violation_m(self, position_ned_m: Vector3, home_ned_m: Vector3) -> float:
+    def violation_m(self, position_ned_m: Vector3, reference_ned_m: Vector3) -> float:
         """How far (metres) a point lies outside the fence; 0 inside."""
-        cn, ce = self.center_ne_m if self.center_ne_m is not None else (home_ned_m[0], home_ned_m[1])
+        cn, ce = self.center_ne_m if self.center_ne_m is not None else (reference_ned_m[0], reference_ned_m[1])
         horizontal = math.hypot(position_ned_m[0] - cn, position_ned_m[1] - ce) - self.max_horizontal_distance_m
-        height = home_ned_m[2] - position_ned_m[2]
+        height = reference_ned_m[2] - position_ned_m[2]
         return max(0.0, horizontal, self.min_height_m - height, height - self.max_height_m)
 
-    def describe_violation(self, position_ned_m: Vector3, home_ned_m: Vector3) -> str:
-        cn, ce = self.center_ne_m if self.center_ne_m is not None else (home_ned_m[0], home_ned_m[1])
+    def describe_violation(self, position_ned_m: Vector3, reference_ned_m: Vector3) -> str:
+        cn, ce = self.center_ne_m if self.center_ne_m is not None else (reference_ned_m[0], reference_ned_m[1])
         distance = math.hypot(position_ned_m[0] - cn, position_ned_m[1] - ce)
-        height = home_ned_m[2] - position_ned_m[2]
+        height = reference_ned_m[2] - position_ned_m[2]
         if distance > self.max_horizontal_distance_m:
             return f"{distance:.1f} m from the fence centre, limit {self.max_horizontal_distance_m:g} m"
         if height < self.min_height_m:
-            return f"height {height:.2f} m above home is below the floor of {self.min_height_m:g} m"
-        return f"height {height:.2f} m above home is above the ceiling of {self.max_height_m:g} m"
+            return f"height {height:.2f} m above the take-off ground is below the floor of {self.min_height_m:g} m"
+        return f"height {height:.2f} m above the take-off ground is above the ceiling of {self.max_height_m:g} m"
 
 
 def _vector(name: str, value) -> Vector3 | None:
@@ -119,12 +123,12 @@ def make_setpoint(position_ned_m=None, velocity_ned_m_s=None, acceleration_ned_m
     return sp
 
 
-def check_setpoint(sp: Setpoint, fence: Geofence, home_ned_m: Vector3, current_ned_m: Vector3 | None) -> None:
+def check_setpoint(sp: Setpoint, fence: Geofence, reference_ned_m: Vector3, current_ned_m: Vector3 | None) -> None:
     """Raise :class:`SetpointRejected` unless ``sp`` is safe to stream."""
-    if not all(math.isfinite(v) for v in home_ned_m):
-        raise SetpointRejected("home position unknown: the geofence and altitude limits cannot be checked")
-    if sp.position_ned_m is not None and fence.violation_m(sp.position_ned_m, home_ned_m) > 0:
-        raise SetpointRejected("position outside the geofence: " + fence.describe_violation(sp.position_ned_m, home_ned_m))
+    if not all(math.isfinite(v) for v in reference_ned_m):
+        raise SetpointRejected("home or the take-off ground unknown: the geofence and altitude limits cannot be checked")
+    if sp.position_ned_m is not None and fence.violation_m(sp.position_ned_m, reference_ned_m) > 0:
+        raise SetpointRejected("position outside the geofence: " + fence.describe_violation(sp.position_ned_m, reference_ned_m))
     if sp.velocity_ned_m_s is not None:
         vn, ve, vd = sp.velocity_ned_m_s
         if math.hypot(vn, ve) > fence.max_horizontal_speed_m_s:
@@ -132,10 +136,10 @@ def check_setpoint(sp: Setpoint, fence: Geofence, home_ned_m: Vector3, current_n
                 f"horizontal speed {math.hypot(vn, ve):.2f} m/s over the limit of {fence.max_horizontal_speed_m_s:g} m/s")
         if abs(vd) > fence.max_vertical_speed_m_s:
             raise SetpointRejected(f"vertical speed {abs(vd):.2f} m/s over the limit of {fence.max_vertical_speed_m_s:g} m/s")
-        if sp.position_ned_m is None and velocity_leaves_fence(sp.velocity_ned_m_s, fence, home_ned_m, current_ned_m):
+        if sp.position_ned_m is None and velocity_leaves_fence(sp.velocity_ned_m_s, fence, reference_ned_m, current_ned_m):
             ahead = _ahead(current_ned_m, sp.velocity_ned_m_s, fence.velocity_lookahead_s)  # type: ignore[arg-type]
             raise SetpointRejected("velocity would leave the geofence within "
-                                   f"{fence.velocity_lookahead_s:g} s: " + fence.describe_violation(ahead, home_ned_m))
+                                   f"{fence.velocity_lookahead_s:g} s: " + fence.describe_violation(ahead, reference_ned_m))
     if sp.acceleration_ned_m_s2 is not None:
         magnitude = math.sqrt(sum(a * a for a in sp.acceleration_ned_m_s2))
         if magnitude > fence.max_acceleration_m_s2:
@@ -147,10 +151,10 @@ def _ahead(current: Vector3, velocity: Vector3, lookahead_s: float) -> Vector3:
             current[2] + velocity[2] * lookahead_s)
 
 
-def velocity_leaves_fence(velocity: Vector3, fence: Geofence, home_ned_m: Vector3, current_ned_m: Vector3 | None) -> bool:
+def velocity_leaves_fence(velocity: Vector3, fence: Geofence, reference_ned_m: Vector3, current_ned_m: Vector3 | None) -> bool:
     """True when flying ``velocity`` for the look-ahead puts the vehicle (further) outside the fence."""
     if current_ned_m is None or not all(math.isfinite(v) for v in current_ned_m):
         return True  # no position: a velocity command cannot be checked, so it is not safe
     ahead = _ahead(current_ned_m, velocity, fence.velocity_lookahead_s)
-    after = fence.violation_m(ahead, home_ned_m)
-    return after > 0 and after >= fence.violation_m(current_ned_m, home_ned_m)
+    after = fence.violation_m(ahead, reference_ned_m)
+    return after > 0 and after >= fence.violation_m(current_ned_m, reference_ned_m)

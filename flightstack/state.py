@@ -115,6 +115,15 @@ class VehicleState:
     ``*_stamp_s`` are :func:`time.monotonic` times at which that part last
     arrived (NaN: never); :meth:`age_s` says how old the position part is,
     which is what a controller cares about.
+
+    Heights (``height_m``, the geofence's floor and ceiling, the follower's
+    height) are measured from ``ground_down_m``: the local NED down of the
+    ground the vehicle last stood on (``ground_source`` "take-off ground", the
+    median of the last second of local positions while landed), frozen while
+    it flies. Not from HOME_POSITION, whose altitude real PX4 corrects from GPS
+    for minutes after take-off (1-2 m; the local z stays smooth). A vehicle
+    first heard in the air uses home's local down as first reported
+    (``ground_source`` "home at connect"), frozen too.
     """
 
     taken_s: float = field(default_factory=time.monotonic)
@@ -138,6 +147,8 @@ class VehicleState:
     position_stamp_s: float = math.nan
     attitude_stamp_s: float = math.nan
     heartbeat_stamp_s: float = math.nan
+    ground_down_m: float = math.nan
+    ground_source: str = "unknown"
 
     def age_s(self, now_s: float | None = None) -> float:
         """Seconds since the local position last arrived (inf if it never did)."""
@@ -160,6 +171,16 @@ class VehicleState:
         now = time.monotonic() if now_s is None else now_s
         stamps = [s for s in (self.heartbeat_stamp_s, self.position_stamp_s, self.attitude_stamp_s) if math.isfinite(s)]
         return now - max(stamps) if stamps else math.inf
+
+    @property
+    def height_m(self) -> float:
+        """Height above the take-off ground (positive up; see :attr:`ground_down_m`); NaN until known."""
+        return self.ground_down_m - self.position_ned_m[2]
+
+    @property
+    def fence_reference_ned_m(self) -> tuple[float, float, float]:
+        """What the geofence measures from: home's north/east and the take-off ground's down."""
+        return (self.home.position_ned_m[0], self.home.position_ned_m[1], self.ground_down_m)
 
     @property
     def height_above_home_m(self) -> float:

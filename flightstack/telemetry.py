@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import statistics
 import time
 from collections import deque
 from collections.abc import AsyncIterator, Callable
@@ -27,6 +28,8 @@ from flightstack.state import (
 )
 
 log = logging.getLogger("flightstack.telemetry")
+
+GROUND_SAMPLES = 30  # local positions while landed that make the take-off ground (1 s at PX4's 30 Hz)
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,7 @@ class TelemetryCache:
         self._changed = asyncio.Event()
         self._texts: deque[StatusText] = deque(maxlen=status_text_history)
         self._tasks: list[asyncio.Task] = []
+        self._ground_downs: deque[float] = deque(maxlen=GROUND_SAMPLES)
 
     # --- lifecycle -------------------------------------------------------------------------
     def start(self, telemetry) -> None:
@@ -158,10 +162,16 @@ class TelemetryCache:
 
     def _on_position_velocity(self, pv) -> None:
         p, v = pv.position, pv.velocity
+        down = float(p.down_m)
+        ground = {}
+        if self._state.landed_state == LandedState.ON_GROUND and math.isfinite(down):
+            self._ground_downs.append(down)
+            ground = {"ground_down_m": float(statistics.median(self._ground_downs)), "ground_source": "take-off ground"}
         self._update(
-            position_ned_m=(float(p.north_m), float(p.east_m), float(p.down_m)),
+            position_ned_m=(float(p.north_m), float(p.east_m), down),
             velocity_ned_m_s=(float(v.north_m_s), float(v.east_m_s), float(v.down_m_s)),
             position_stamp_s=time.monotonic(),
+            **ground,
         )
 
     def _on_global_position(self, pos) -> None:
@@ -186,10 +196,14 @@ class TelemetryCache:
         self._update(gps_fix_type=getattr(info.fix_type, "name", str(info.fix_type)), gps_satellites=int(info.num_satellites))
 
     def _on_home(self, home) -> None:
-        self._update(home=HomePosition(
+        changes: dict = {"home": HomePosition(
             float(home.latitude_deg), float(home.longitude_deg), float(home.absolute_altitude_m),
             (float(home.local_north_m), float(home.local_east_m), float(home.local_down_m)),
-        ))
+        )}
+        down = float(home.local_down_m)
+        if not math.isfinite(self._state.ground_down_m) and math.isfinite(down):
+            changes.update(ground_down_m=down, ground_source="home at connect")  # until it is seen landed
+        self._update(**changes)
 
     def _on_health(self, h) -> None:
         self._update(health=Health(

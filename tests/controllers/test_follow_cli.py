@@ -96,8 +96,8 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     assert figures["autopilot_limits"]["MPC_XY_VEL_MAX"] == 8.0
     assert figures["autopilot_limits"]["MPC_JERK_AUTO"] == 4.0
     assert "autopilot limits: MPC_XY_VEL_MAX 8," in out
-    assert "high (above the landed position, local down" in out  # the mock's home is 0.3 m up
-    assert figures["height_reference"]["from"] == "the landed position" and abs(figures["height_reference"]["down_m"]) < 0.25
+    assert "high (above take-off ground, local down" in out  # the mock's home is 0.3 m up
+    assert figures["height_reference"]["from"] == "take-off ground" and abs(figures["height_reference"]["down_m"]) < 0.25
     # the mock flies SIH's drag (1 m/s^2 per m/s); its reported position wanders (+-0.15 m, 4 s), which
     # the first drag law partly read as lag (learnt 1.0-1.6 here); learnt on the velocity error: 1.00
     assert 0.75 < figures["drag_coefficient_1_s"] < 1.25

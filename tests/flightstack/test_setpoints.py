@@ -84,7 +84,7 @@ def test_velocity_without_a_position_estimate_is_refused():
 
 
 def test_unknown_home_refuses_everything():
-    with pytest.raises(SetpointRejected, match="home position unknown"):
+    with pytest.raises(SetpointRejected, match="take-off ground unknown"):
         check_setpoint(make_setpoint(position_ned_m=(0.0, 0.0, -3.0)), FENCE, (math.nan,) * 3, (0.0, 0.0, -3.0))
 
 

@@ -1,0 +1,66 @@
+"""The real-PX4 tier: PX4 SITL (``../shared/px4-sitl``, SIH quadrotor, v1.17) with a ground station connected.
+
+Every test here flies real PX4, as users fly it: a pymavlink GCS (system 245,
+component 190, HEARTBEAT at 1 Hz, what QGroundControl does) is on PX4's GCS
+link for the whole flight, and PX4 forwards its traffic to the API link where
+MAVSDK listens. Each test gets its own PX4 process with its own temporary
+rootfs (PX4's defaults every time), on instances 4-9, which no mock test uses
+at the same time (tests run one at a time; PX4 instances above 9 would share
+the API port 14549). PX4 runs in lockstep at real time or slower (0.7x on this
+2-core machine), so flights are kept short.
+
+Where the build is absent the tests are skipped with a one-line reason.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterator
+
+import pytest
+
+from sitl.ground_station import GroundStation
+from sitl.px4_sitl import Px4Sitl, default_build_dir
+
+_instances = itertools.cycle(range(4, 10))
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    here = __file__.rsplit("/", 1)[0]
+    for item in items:
+        if str(item.fspath).startswith(here):
+            item.add_marker(pytest.mark.px4)
+
+
+@pytest.fixture(scope="session")
+def px4_build():
+    build = default_build_dir()
+    if build is None:
+        pytest.skip("real PX4 SITL not found (../shared/px4-sitl or $BUDDYDRONE_PX4_SITL): real-PX4 tier skipped")
+    return build
+
+
+@pytest.fixture
+def px4_factory(px4_build) -> Iterator:
+    """``px4, gcs = px4_factory(home=None)``: a ready PX4 with a GCS connected; both stopped afterwards."""
+    started: list[tuple[Px4Sitl, GroundStation]] = []
+
+    def make(home: tuple[float, float, float] | None = None, gcs: bool = True) -> tuple[Px4Sitl, GroundStation | None]:
+        px4 = Px4Sitl(next(_instances), home=home, build_dir=px4_build).start()
+        station = GroundStation(px4.ports.gcs_local_port, px4.ports.system_id).start() if gcs else None
+        started.append((px4, station))
+        if station is not None:
+            assert station.wait_heard("HEARTBEAT", 5.0), "PX4 did not answer the ground station"
+        return px4, station
+
+    yield make
+    for px4, station in started:
+        if station is not None:
+            station.close()
+        px4.stop()
+
+
+@pytest.fixture
+def px4(px4_factory):
+    """A ready PX4 SITL with a ground station connected: ``(px4, gcs)``."""
+    return px4_factory()
