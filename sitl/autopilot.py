@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import development as mavlink
 
-from sitl import messages
+from sitl import messages, setpoint_receiver
 from sitl.commander import ACCEPTED, DENIED, TEMPORARILY_REJECTED, UNSUPPORTED, Commander
 from sitl.estimator import PositionEstimator
 from sitl.faults import FaultInjection
@@ -43,6 +43,7 @@ from sitl.px4_params import (
     decode_param_value,
     encode_param_value,
 )
+from sitl.setpoint_receiver import Dropped
 from sitl.simulated_vehicle import SimulatedVehicle
 from sitl.status import (
     LANDED_IN_AIR,
@@ -64,17 +65,6 @@ PX4_DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 
 # How far simulated time may fall behind its wall-clock target before the mock lets it slip.
 MAX_SIM_LAG_S = 0.1
-
-# SET_POSITION_TARGET type_mask bits (POSITION_TARGET_TYPEMASK).
-_IGNORE_X, _IGNORE_Y, _IGNORE_Z = 1, 2, 4
-_IGNORE_VX, _IGNORE_VY, _IGNORE_VZ = 8, 16, 32
-_IGNORE_AX, _IGNORE_AY, _IGNORE_AZ = 64, 128, 256
-_FORCE_SET = 512
-_IGNORE_YAW, _IGNORE_YAW_RATE = 1024, 2048
-
-_MAX_ABS_POSITION_M = 1e6
-_MAX_ABS_VELOCITY_M_S = 100.0
-_MAX_ABS_ACCEL_M_S2 = 100.0
 
 
 @dataclass
@@ -177,7 +167,8 @@ class MockAutopilot:
         self._geofence: list = []
         self._rally: list = []
         self._offboard_sp: TrajectorySetpoint | None = None
-        self._offboard_attitude: tuple[float, float, float, float] | None = None
+        self._offboard_attitude: tuple[float, float, float, float] | None = None  # roll, pitch, yaw, thrust
+        self._offboard_rates: tuple[float, float, float] | None = None  # body rates being flown, if any
         self._offboard_ignored = 0
         self._offboard_warned_s = -math.inf
         self._last_setpoint = TrajectorySetpoint()
@@ -343,7 +334,7 @@ class MockAutopilot:
         self._last_setpoint = setpoint
         if st.armed:
             if st.nav_mode == FlightMode.OFFBOARD and self._offboard_attitude is not None:
-                self.vehicle.attitude_step(dt, *self._offboard_attitude)
+                self.vehicle.attitude_step(dt, *self._attitude_command_step(dt))
             elif self.navigator.phase == Phase.SPOOLUP or (st.landed_state == LANDED_ON_GROUND and truth.on_ground and not self._climb_commanded(setpoint)):
                 self.vehicle.controller.reset()  # PX4 holds the integrators at zero while landed
                 self.vehicle.physics_step(dt, setpoint)
@@ -839,110 +830,71 @@ class MockAutopilot:
         return ACCEPTED
 
     # --- offboard setpoints ------------------------------------------------------------------
-    def _reject_setpoint(self, why: str) -> None:
+    def _drop_setpoint(self, dropped: Dropped) -> None:
+        """Count a setpoint message that is not used and say why (at most every 5 s, not at the stream's rate)."""
         self._offboard_ignored += 1
         if self.status.time_s - self._offboard_warned_s > 5.0:
             self._offboard_warned_s = self.status.time_s
-            self.status.announce(SEVERITY_WARNING, f"Offboard setpoint ignored: {why}")
-        log.debug("offboard setpoint ignored: %s", why)
+            self.status.announce(dropped.severity, dropped.text)
+        log.debug("offboard setpoint dropped: %s", dropped.text)
 
-    def _accept_setpoint(self, sp: TrajectorySetpoint) -> None:
-        if not sp.has_motion_part():
-            return  # yaw-only is not a sign of life (mavlink_receiver.cpp)
-        self._offboard_sp = sp
-        self._offboard_attitude = None
-        self._mark_offboard_signal()
+    def _take_position_target(self, result: TrajectorySetpoint | Dropped | None) -> None:
+        """Use what the receiver made of a SET_POSITION_TARGET_*: a setpoint is a sign of life."""
+        if isinstance(result, Dropped):
+            self._drop_setpoint(result)
+        elif result is not None:
+            self._offboard_sp = result
+            self._offboard_attitude = None
+            self._offboard_rates = None
+            self._mark_offboard_signal()
 
     def _mark_offboard_signal(self) -> None:
         """A setpoint that counts as a sign of life arrived now (resets the offboard-loss timer)."""
         self.commander.last_offboard_setpoint_s = self.status.time_s
         self.status.offboard_signal = True
 
+    def _vehicle_attitude(self) -> tuple[float, float, float]:
+        roll, pitch = self.vehicle.state.roll_pitch_rad
+        return roll, pitch, self.vehicle.state.yaw_rad
+
     def _handle_setpoint_local(self, msg: mavlink.MAVLink_message) -> None:
-        mask = int(msg.type_mask)
-        if mask & _FORCE_SET:
-            self._reject_setpoint("force setpoints are not supported")
-            return
-        frame = int(msg.coordinate_frame)
-        if frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED):
-            self._reject_setpoint(f"unsupported frame {frame}")
-            return
-        pos = np.array([msg.x, msg.y, msg.z], dtype=float)
-        pos[[bool(mask & b) for b in (_IGNORE_X, _IGNORE_Y, _IGNORE_Z)]] = np.nan
-        vel, acc, yaw, yaw_rate = _masked_motion(msg, mask)
-        if not self._finite_or_nan(pos, vel, acc, yaw, yaw_rate):
-            return
-        if frame == mavlink.MAV_FRAME_BODY_NED:
-            heading = self.vehicle.state.yaw_rad
-            c, s = math.cos(heading), math.sin(heading)
-            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            pos = np.where(np.isnan(pos), np.nan, rot @ np.nan_to_num(pos) + self._est_pos)
-            vel = np.where(np.isnan(vel), np.nan, rot @ np.nan_to_num(vel))
-            acc = np.where(np.isnan(acc), np.nan, rot @ np.nan_to_num(acc))
-            if math.isfinite(yaw):
-                yaw = wrap_pi(yaw + heading)
-        self._accept_setpoint(TrajectorySetpoint(pos, vel, acc, yaw, yaw_rate))
+        self._take_position_target(setpoint_receiver.local_ned(msg, self._vehicle_attitude()))
+
+    def _handle_setpoint_global(self, msg: mavlink.MAVLink_message) -> None:
+        st = self.status
+        frame = self.frame if st.estimator_ok else None
+        home_alt = st.home.altitude_amsl_m if st.home else None
+        terrain_alt = home_alt if home_alt is not None else self.config.home[2]
+        self._take_position_target(setpoint_receiver.global_int(msg, frame, home_alt, terrain_alt))
 
     def _handle_attitude_target(self, msg: mavlink.MAVLink_message) -> None:
-        """SET_ATTITUDE_TARGET: attitude (quaternion) + normalised thrust, as PX4 offboard accepts it."""
-        q = [float(v) for v in msg.q]
-        thrust = float(msg.thrust)
-        if not (all(math.isfinite(v) for v in q) and math.isfinite(thrust)):
-            self._reject_setpoint("non-finite attitude or thrust")
+        """SET_ATTITUDE_TARGET: an attitude or body rates, with normalised thrust, as PX4 offboard takes it."""
+        result = setpoint_receiver.attitude_target(msg)
+        if isinstance(result, Dropped):
+            self._drop_setpoint(result)
             return
-        norm = math.sqrt(sum(v * v for v in q))
-        if not 0.5 < norm < 1.5 or not 0.0 <= thrust <= 1.0:
-            self._reject_setpoint("attitude quaternion or thrust out of range")
-            return
-        roll, pitch, yaw = messages.quaternion_to_euler([v / norm for v in q])
-        self._offboard_attitude = (roll, pitch, yaw, thrust)
+        if result is None:
+            return  # PX4 drops a message that ignores both the attitude and the roll/pitch rates, silently
+        if result.attitude_rad is not None:
+            self._offboard_attitude = (*result.attitude_rad, result.thrust)
+            self._offboard_rates = None
+        else:
+            if self._offboard_rates is None or self._offboard_attitude is None:
+                self._offboard_attitude = (*self._vehicle_attitude(), result.thrust)  # rates start from here
+            roll, pitch, yaw, _ = self._offboard_attitude
+            self._offboard_attitude = (roll, pitch, yaw, result.thrust)
+            self._offboard_rates = tuple(0.0 if math.isnan(r) else r for r in result.body_rates_rad_s)
         self._offboard_sp = None
         self._mark_offboard_signal()
 
-    def _handle_setpoint_global(self, msg: mavlink.MAVLink_message) -> None:
-        mask = int(msg.type_mask)
-        if mask & _FORCE_SET:
-            self._reject_setpoint("force setpoints are not supported")
-            return
-        frame = int(msg.coordinate_frame)
-        if frame not in (mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
-            self._reject_setpoint(f"unsupported frame {frame}")
-            return
-        vel, acc, yaw, yaw_rate = _masked_motion(msg, mask)
-        pos = np.full(3, np.nan)
-        if not (mask & (_IGNORE_X | _IGNORE_Y)):
-            lat, lon = msg.lat_int / 1e7, msg.lon_int / 1e7
-            if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-                self._reject_setpoint("latitude/longitude out of range")
-                return
-            home_alt = self.status.home.altitude_amsl_m if self.status.home else self.config.home[2]
-            alt = float(msg.alt)
-            if not math.isfinite(alt):
-                self._reject_setpoint("non-finite altitude")
-                return
-            amsl = alt if frame == mavlink.MAV_FRAME_GLOBAL_INT else home_alt + alt
-            pos = self.frame.to_ned(lat, lon, amsl)
-            if mask & _IGNORE_Z:
-                pos[2] = np.nan
-        if not self._finite_or_nan(pos, vel, acc, yaw, yaw_rate):
-            return
-        self._accept_setpoint(TrajectorySetpoint(pos, vel, acc, yaw, yaw_rate))
-
-    def _finite_or_nan(self, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, yaw: float, yaw_rate: float) -> bool:
-        """NaN means "not controlled" (as in PX4); infinities or absurd magnitudes are refused."""
-        for name, arr, limit in (("position", pos, _MAX_ABS_POSITION_M), ("velocity", vel, _MAX_ABS_VELOCITY_M_S), ("acceleration", acc, _MAX_ABS_ACCEL_M_S2)):
-            used = arr[~np.isnan(arr)]
-            if not np.all(np.isfinite(used)):
-                self._reject_setpoint(f"non-finite {name}")
-                return False
-            if np.any(np.abs(used) > limit):
-                self._reject_setpoint(f"{name} out of range")
-                return False
-        for name, v in (("yaw", yaw), ("yaw rate", yaw_rate)):
-            if math.isinf(v):
-                self._reject_setpoint(f"non-finite {name}")
-                return False
-        return True
+    def _attitude_command_step(self, dt: float) -> tuple[float, float, float, float]:
+        """The attitude to fly this step; body rates (the mock has no rate loop) move it on by rate x dt."""
+        roll, pitch, yaw, thrust = self._offboard_attitude
+        if self._offboard_rates is not None:
+            p, q, r = self._offboard_rates
+            roll, pitch, yaw = roll + p * dt, pitch + q * dt, wrap_pi(yaw + r * dt)
+            self._offboard_attitude = (roll, pitch, yaw, thrust)
+        return roll, pitch, yaw, thrust
 
     # --- parameters --------------------------------------------------------------------------
     def _param_msg(self, mav: mavlink.MAVLink, name: str, value: float, ptype: int, index: int):
@@ -981,20 +933,6 @@ class MockAutopilot:
         # PX4 answers a PARAM_SET twice.
         for _ in range(2):
             ep.link.send(self._param_msg(mav, p.name, p.value, p.param_type, p.index))
-
-
-def _masked_motion(msg: mavlink.MAVLink_message, mask: int) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """Velocity, acceleration, yaw and yaw rate of a SET_POSITION_TARGET_*, NaN where the mask ignores them.
-
-    Both SET_POSITION_TARGET_LOCAL_NED and _GLOBAL_INT carry these fields with the same names and bits.
-    """
-    vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-    acc = np.array([msg.afx, msg.afy, msg.afz], dtype=float)
-    vel[[bool(mask & b) for b in (_IGNORE_VX, _IGNORE_VY, _IGNORE_VZ)]] = np.nan
-    acc[[bool(mask & b) for b in (_IGNORE_AX, _IGNORE_AY, _IGNORE_AZ)]] = np.nan
-    yaw = float(msg.yaw) if not mask & _IGNORE_YAW else math.nan
-    yaw_rate = float(msg.yaw_rate) if not mask & _IGNORE_YAW_RATE else math.nan
-    return vel, acc, yaw, yaw_rate
 
 
 def _param_name(raw: object) -> str:

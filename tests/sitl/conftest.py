@@ -16,7 +16,8 @@ from sitl import MockAutopilot, SitlConfig
 class GroundStation:
     """A plain pymavlink client on the API link, as a MAVProxy/QGC-style peer would be."""
 
-    def __init__(self, port: int = 14540, system_id: int = 255) -> None:
+    def __init__(self, port: int = 14540, system_id: int = 255, target_system: int = 1) -> None:
+        self.target_system = target_system  # the mock's system id (instance + 1)
         self.conn = mavutil.mavlink_connection(
             f"udpin:127.0.0.1:{port}", source_system=system_id, source_component=190, dialect="development"
         )
@@ -55,11 +56,12 @@ class GroundStation:
         """The last ``kind`` message already received (pymavlink keeps one per type), else the next."""
         return self.conn.messages.get(kind) or self.recv(kind, timeout_s)
 
-    def command(self, command: int, *params: float, target_system: int = 1, wait_s: float = 0.5, retries: int = 3) -> list[int]:
+    def command(self, command: int, *params: float, target_system: int | None = None, wait_s: float = 0.5, retries: int = 3) -> list[int]:
         """Send COMMAND_LONG and return every ACK result for it within ``wait_s``.
 
         Like MAVSDK, resend (up to ``retries`` times) when no ACK came back.
         """
+        target_system = self.target_system if target_system is None else target_system
         p = list(params) + [0.0] * (7 - len(params))
         results: list[int] = []
         for attempt in range(retries):
@@ -106,6 +108,21 @@ def gcs() -> Iterator[GroundStation]:
     station = GroundStation()
     yield station
     station.close()
+
+
+@pytest.fixture
+def gcs_factory() -> Iterator:
+    """``gcs_factory(instance)``: a GroundStation on that mock instance's API link (14540 + instance)."""
+    made: list[GroundStation] = []
+
+    def make(instance: int) -> GroundStation:
+        station = GroundStation(port=14540 + instance, target_system=instance + 1)
+        made.append(station)
+        return station
+
+    yield make
+    for station in made:
+        station.close()
 
 
 def wait_until(predicate, timeout_s: float, poll_s: float = 0.02) -> bool:

@@ -204,6 +204,7 @@ def test_garbage_and_non_finite_setpoints_never_crash_or_move_the_vehicle(autopi
     snap = ap.snapshot()
     assert ap.running and ap._error is None
     assert snap.bad_datagrams >= 3
-    assert snap.offboard_setpoints_ignored == 2  # inf and 1e9 m refused; all-NaN is simply no sign of life
+    # inf and 1e9 m refused by the mock; all-NaN velocity dropped as PX4 drops it ("SET_POSITION_TARGET_LOCAL_NED invalid")
+    assert snap.offboard_setpoints_ignored == 3
     assert abs(snap.position_ned_m).max() < 0.5
     assert gcs.recv("HEARTBEAT", 2.0) is not None
