@@ -788,16 +788,45 @@ class MockAutopilot:
         return self.commander.set_mode(FlightMode.TAKEOFF, intended=False)
 
     def _reposition(self, p: list[float], frame: int) -> int:
+        """DO_REPOSITION as PX4 splits it between commander and navigator.
+
+        Commander (``Commander::handle_command``, VEHICLE_CMD_DO_REPOSITION) answers:
+        UNSUPPORTED unless param2 is MAV_DO_REPOSITION_FLAGS_CHANGE_MODE alone, else it
+        switches to Hold (AUTO.LOITER).  The navigator (``navigator_main.cpp``) takes the
+        target whenever the vehicle is armed, flying or not, and ``Loiter::reposition``
+        flies it, even from the ground: a reposition 1 s into a takeoff (MAVSDK's
+        ``takeoff()`` then ``goto_location()``) lifts off and goes there.  Disarmed, the
+        mode changes and the target is dropped.
+        """
         st = self.status
-        if not st.armed or not st.in_air:
-            st.announce(SEVERITY_CRITICAL, "Reposition denied: not flying")
-            return TEMPORARILY_REJECTED
+        target = self._reposition_target(p, frame)
+        if target is None:
+            return DENIED
+        flags = int(p[1]) if math.isfinite(p[1]) else 0
+        if flags == mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+            verdict = self.commander.set_mode(FlightMode.LOITER)
+            self._apply_activation()
+        else:
+            verdict = UNSUPPORTED
+        if st.armed and st.nav_mode == FlightMode.LOITER:
+            yaw = p[3] if math.isfinite(p[3]) else math.nan  # PX4 takes param4 in radians (MAVSDK sends radians)
+            speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None
+            self.navigator.activate(FlightMode.LOITER, st, self._est_pos, self._est_vel, self.vehicle.state.yaw_rad)
+            self.navigator.go_to(st, target, yaw, speed)
+        return verdict
+
+    def _reposition_target(self, p: list[float], frame: int) -> np.ndarray | None:
+        """The local NED point of a DO_REPOSITION; NaN fields keep the current position (navigator_main.cpp).
+
+        None for a target the mock refuses (coordinates out of range, over 50 km away).
+        """
+        st = self.status
         lat, lon, alt = p[4], p[5], p[6]
         cur_lat, cur_lon, cur_alt = self._global_estimate()
         if not math.isfinite(lat) or not math.isfinite(lon) or (lat == 0 and lon == 0):
             lat, lon = cur_lat, cur_lon
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-            return DENIED
+            return None
         home_alt = st.home.altitude_amsl_m if st.home else self.config.home[2]
         if not math.isfinite(alt):
             alt = cur_alt
@@ -806,14 +835,8 @@ class MockAutopilot:
         target = self.frame.to_ned(lat, lon, alt)
         if float(np.linalg.norm(target - self._est_pos)) > 50_000:
             st.announce(SEVERITY_CRITICAL, "Reposition denied: target too far")
-            return DENIED
-        yaw = math.radians(p[3]) if math.isfinite(p[3]) else math.nan
-        speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None
-        self.commander.set_mode(FlightMode.LOITER)
-        self._apply_activation()
-        self.navigator.activate(FlightMode.LOITER, st, self._est_pos, self._est_vel, self.vehicle.state.yaw_rad)
-        self.navigator.go_to(st, target, yaw, speed)
-        return ACCEPTED
+            return None
+        return target
 
     def _set_home(self, p: list[float]) -> int:
         st = self.status

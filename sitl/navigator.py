@@ -98,6 +98,7 @@ class Navigator:
         self.mission: list[MissionItem] = []
         self.progress = MissionProgress()
         self._takeoff_target: np.ndarray | None = None
+        self._goto_after_spoolup: tuple[np.ndarray, MotionLimits] | None = None  # a reposition from the ground
         self._yaw_sp = math.nan
         self._phase_started_s = 0.0
         self._hold_until_s = math.nan
@@ -131,6 +132,7 @@ class Navigator:
     def activate(self, mode: FlightMode, status: VehicleStatus, position: np.ndarray, velocity: np.ndarray, yaw_rad: float) -> None:
         """Called by commander when an AUTO mode starts flying."""
         self._mode = mode
+        self._goto_after_spoolup = None
         self._yaw_sp = yaw_rad
         self._phase_started_s = status.time_s
         self.trajectory.reset(position, velocity)
@@ -403,8 +405,14 @@ class Navigator:
             return TrajectorySetpoint(position_ned_m=np.array([position[0], position[1], math.nan]),
                                       velocity_ned_m_s=np.array([math.nan, math.nan, 0.3]), yaw_rad=yaw_rad)
         self.trajectory.reset(np.array([position[0], position[1], position[2]]))
-        self.trajectory.go_to(self._takeoff_target, self._takeoff_limits())
-        self.phase = Phase.CLIMB
+        if self._goto_after_spoolup is not None:
+            target, limits = self._goto_after_spoolup
+            self._goto_after_spoolup = None
+            self.trajectory.go_to(target, limits)
+            self.phase = Phase.GOTO
+        else:
+            self.trajectory.go_to(self._takeoff_target, self._takeoff_limits())
+            self.phase = Phase.CLIMB
         if status.landed_state == LANDED_ON_GROUND:
             status.landed_state = LANDED_TAKEOFF
             status.announce(SEVERITY_INFO, "Takeoff detected")
@@ -454,10 +462,21 @@ class Navigator:
                                   velocity_ned_m_s=np.array([0.0, 0.0, vz]), yaw_rad=self._yaw_sp)
 
     def go_to(self, status: VehicleStatus, target_ned_m: np.ndarray, yaw_rad: float, speed_m_s: float | None) -> None:
-        """DO_REPOSITION: fly to a point and hold there (PX4 switches to AUTO.LOITER for it)."""
-        self.trajectory.go_to(target_ned_m, self._limits(speed_m_s if speed_m_s and speed_m_s > 0 else None))
+        """DO_REPOSITION: fly to a point and hold there (PX4's ``Loiter::reposition``, in AUTO.LOITER).
+
+        PX4 flies a reposition whenever armed: on the ground (a takeoff just begun, or
+        armed in Hold) the position controller's takeoff ramp lifts the vehicle off
+        towards the point, as a takeoff would, and it flies there from the climb.
+        """
+        limits = self._limits(speed_m_s if speed_m_s and speed_m_s > 0 else None)
         if math.isfinite(yaw_rad):
             self._yaw_sp = yaw_rad
+        if not status.in_air:
+            self._goto_after_spoolup = (np.array(target_ned_m, dtype=float), limits)
+            self.phase = Phase.SPOOLUP
+            status.takeoff_started_s = status.time_s
+            return
+        self.trajectory.go_to(target_ned_m, limits)
         self.phase = Phase.GOTO
 
     @property

@@ -6,19 +6,23 @@ Instances 72-74 are reserved for this file (70-71 would share local ports with t
 
 from __future__ import annotations
 
+import asyncio
 import math
 import threading
 import time
 
 import numpy as np
 import pytest
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from pymavlink import mavutil
 
 from sitl import setpoint_receiver
 from sitl.px4_modes import FlightMode, MainMode
 
 M = mavutil.mavlink
-ACCEPTED = M.MAV_RESULT_ACCEPTED
+ACCEPTED, UNSUPPORTED = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_UNSUPPORTED
 
 # 0xFF8: position only. The FORCE bit is set, but so are the acceleration ignore bits.
 POSITION_ONLY_WITH_FORCE_BIT = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
@@ -26,6 +30,7 @@ POSITION_ONLY_WITH_FORCE_BIT = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITIO
                                 | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
                                 | M.POSITION_TARGET_TYPEMASK_FORCE_SET | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
                                 | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+METRES_PER_DEG_LAT = 111_111.0
 
 
 def _take_off(ap, gcs, until, height_m: float = 2.0) -> None:
@@ -156,3 +161,58 @@ def test_attitude_target_uses_attitude_first_then_roll_and_pitch_rates(type_mask
         assert cmd.attitude_rad == pytest.approx((0, 0, 0)) and cmd.thrust == pytest.approx(0.6)
     else:
         assert cmd.attitude_rad is None and cmd.body_rates_rad_s[:2] == pytest.approx((0.1, 0.2))
+
+
+async def _mavsdk(port: int):
+    mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    await mavsdk.add_any_connection(f"udpin://0.0.0.0:{port}")
+    system = await mavsdk.first_autopilot(timeout_s=10.0)
+    assert system is not None, "MAVSDK found no autopilot"
+    return mavsdk, system
+
+
+async def _first(agen, predicate, timeout_s: float):
+    async def inner():
+        async for value in agen:
+            if predicate(value):
+                return value
+    return await asyncio.wait_for(inner(), timeout_s)
+
+
+@pytest.mark.timeout(180)
+async def test_goto_location_one_second_into_a_takeoff_climbs_and_flies_there(autopilot_factory):
+    speedup = 4.0
+    ap = autopilot_factory(instance=73, speedup=speedup, estimator_noise_m=0.0)
+    mavsdk, system = await _mavsdk(14540 + 73)
+    try:
+        tel, action = TelemetryAsync(system), ActionAsync(system)
+        await _first(tel.subscribe_health(), lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable, 30)
+        home = await tel.home()
+        await action.arm()
+        await action.takeoff()
+        await asyncio.sleep(1.0 / speedup)  # 1 s of simulated time: the takeoff ramp has not lifted off yet
+        height_at_goto = -ap.snapshot().position_ned_m[2]
+        target_lat = home.latitude_deg + 12.0 / METRES_PER_DEG_LAT
+        await action.goto_location(target_lat, home.longitude_deg, home.absolute_altitude_m + 20.0, 0.0)
+        there = await _first(
+            tel.subscribe_position(),
+            lambda p: abs(p.latitude_deg - target_lat) * METRES_PER_DEG_LAT < 1.0 and abs(p.relative_altitude_m - 20.0) < 0.5,
+            90,
+        )
+        mode = ap.snapshot().mode
+    finally:
+        mavsdk.destroy()
+    assert height_at_goto < 0.3  # it was still on the ground when the reposition came
+    assert there is not None
+    assert mode == FlightMode.LOITER
+
+
+def test_reposition_is_unsupported_without_the_change_mode_flag_and_flown_with_it(autopilot_factory, gcs_factory, until):
+    ap = autopilot_factory(instance=73, speedup=4.0, estimator_noise_m=0.0)
+    gcs = gcs_factory(73)
+    _take_off(ap, gcs, until)
+    lat, lon, alt = ap.frame.to_global(np.array([10.0, 0.0, -6.0]))
+    assert gcs.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, lon, alt) == [UNSUPPORTED]
+    assert gcs.command(M.MAV_CMD_DO_REPOSITION, -1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, lat, lon, alt) == [ACCEPTED]
+    assert until(lambda: np.linalg.norm(ap.snapshot().position_ned_m - [10.0, 0.0, -6.0]) < 0.5, 30)
+    assert ap.snapshot().mode == FlightMode.LOITER
