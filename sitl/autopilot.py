@@ -66,6 +66,9 @@ PX4_DEFAULT_HOME = (47.397742, 8.545594, 488.0)
 # How far simulated time may fall behind its wall-clock target before the mock lets it slip.
 MAX_SIM_LAG_S = 0.1
 
+# PX4 re-sends the last MISSION_ITEM_REACHED this many times (mavlink_mission.cpp, _reached_sent_count < 10).
+REACHED_RESENDS = 10
+
 
 @dataclass
 class SitlConfig:
@@ -178,6 +181,7 @@ class MockAutopilot:
         self._boot_param_pushed = False
         self._statustext_id = 0
         self._reached_resend_s = math.nan
+        self._reached_resends_left = 0
         self._endpoints: list[_LinkEndpoint] = []
         self._broken_streams: set[str] = set()
         self._thread: threading.Thread | None = None
@@ -439,6 +443,7 @@ class MockAutopilot:
                 seq = int(ev.split(":")[1])
                 self._broadcast(lambda mav, seq=seq: mav.mission_item_reached_encode(seq))
                 self._reached_resend_s = st.time_s + 1.0
+                self._reached_resends_left = REACHED_RESENDS
                 self._broadcast(lambda mav: self._mission_current_msg(mav))
             elif ev == "mission_finished":
                 self._broadcast(lambda mav: self._mission_current_msg(mav))
@@ -447,12 +452,24 @@ class MockAutopilot:
                 st.set_nav_mode(FlightMode.RTL)
                 st.announce(SEVERITY_INFO, "Returning to launch")
                 self.navigator.activate(FlightMode.RTL, st, self._est_pos, self._est_vel, self.vehicle.state.yaw_rad)
-        if st.nav_mode == FlightMode.MISSION and self.navigator.progress.last_reached_seq >= 0 and st.time_s >= self._reached_resend_s:
-            seq = self.navigator.progress.last_reached_seq
-            self._broadcast(lambda mav, seq=seq: mav.mission_item_reached_encode(seq))
-            self._reached_resend_s = st.time_s + 1.0
+        self._resend_reached()
         if st.landed_state == LANDED_ON_GROUND and self.navigator.is_landing:
             self.navigator.on_landed()
+
+    def _resend_reached(self) -> None:
+        """PX4 re-sends the last MISSION_ITEM_REACHED another 10 times at its slow rate (~1 Hz).
+
+        ``MavlinkMissionManager::send``: while a mission is stored, in any mode (the SIH
+        trace shows all ten after the RTL item, with the vehicle in AUTO.RTL).
+        """
+        seq = self.navigator.progress.last_reached_seq
+        if not (self.navigator.mission and seq >= 0 and self._reached_resends_left > 0):
+            return
+        if self.status.time_s < self._reached_resend_s:
+            return
+        self._broadcast(lambda mav, seq=seq: mav.mission_item_reached_encode(seq))
+        self._reached_resend_s = self.status.time_s + 1.0
+        self._reached_resends_left -= 1
 
     def _battery_fraction(self) -> float:
         override = self.faults.battery_remaining_override

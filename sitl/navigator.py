@@ -304,7 +304,7 @@ class Navigator:
         seq = self.progress.current_seq
         item = self.mission[seq]
         self.progress.last_reached_seq = seq
-        self.events.append(f"reached:{seq}")
+        self._report_reached(seq)
         if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self._finish_mission(status)
             self.events.append("rtl_requested")
@@ -314,6 +314,20 @@ class Navigator:
             return
         self.progress.current_seq = seq + 1
         self._begin_item(status, position)
+
+    def _report_reached(self, seq: int) -> None:
+        """Queue MISSION_ITEM_REACHED for ``seq``, superseding one queued by the same cycle.
+
+        PX4's navigator sets ``mission_result.seq_reached`` for every item it completes
+        (``MissionBase::set_mission_item_reached``), and the mavlink module sends only the
+        latest value it reads (``MavlinkMissionManager::send``).  An item that completes at
+        once (DO_CHANGE_SPEED, an RTL item) overwrites the waypoint reached just before it,
+        which is never reported: a MAVSDK mission WP, SPEED, WP, SPEED, WP, SPEED, RTL
+        reports 1, 3, 6, and the SIH mission trace skips its last waypoint before RTL.
+        Events are drained every cycle, so any reached still queued belongs to this cycle.
+        """
+        self.events = [e for e in self.events if not e.startswith("reached:")]
+        self.events.append(f"reached:{seq}")
 
     def _finish_mission(self, status: VehicleStatus) -> None:
         self.progress.finished = True
@@ -491,7 +505,7 @@ class Navigator:
             if 0 <= seq < len(self.mission) and self.mission[seq].command == MAV_CMD_NAV_LAND:
                 self.progress.last_reached_seq = seq
                 self.progress.finished = True
-                self.events.append(f"reached:{seq}")
+                self._report_reached(seq)
                 self.events.append("mission_finished")
 
 

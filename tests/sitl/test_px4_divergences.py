@@ -19,7 +19,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from pymavlink import mavutil
 
 from sitl import setpoint_receiver
-from sitl.px4_modes import FlightMode, MainMode
+from sitl.px4_modes import AutoSubMode, FlightMode, MainMode
 
 M = mavutil.mavlink
 ACCEPTED, UNSUPPORTED = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_UNSUPPORTED
@@ -216,3 +216,70 @@ def test_reposition_is_unsupported_without_the_change_mode_flag_and_flown_with_i
     assert gcs.command(M.MAV_CMD_DO_REPOSITION, -1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, lat, lon, alt) == [ACCEPTED]
     assert until(lambda: np.linalg.norm(ap.snapshot().position_ned_m - [10.0, 0.0, -6.0]) < 0.5, 30)
     assert ap.snapshot().mode == FlightMode.LOITER
+
+
+def _upload_mission(gcs, items: list[tuple[int, int, float, float, float, float, float]]) -> None:
+    """MISSION_COUNT, then MISSION_ITEM_INT for each MISSION_REQUEST_INT, until MISSION_ACK (accepted)."""
+    gcs.mav.mission_count_send(gcs.target_system, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
+    while True:
+        msg = gcs.recv(["MISSION_REQUEST_INT", "MISSION_ACK"], 5.0)
+        assert msg is not None, "no mission request or ack"
+        if msg.get_type() == "MISSION_ACK":
+            assert msg.type == M.MAV_MISSION_ACCEPTED
+            return
+        command, frame, lat, lon, alt, p1, p2 = items[msg.seq]
+        gcs.mav.mission_item_int_send(gcs.target_system, 1, msg.seq, frame, command, int(msg.seq == 0), 1,
+                                      p1, p2, 0, math.nan, int(lat * 1e7), int(lon * 1e7), alt, M.MAV_MISSION_TYPE_MISSION)
+
+
+def _waypoint(lat: float, lon: float) -> tuple:
+    return (M.MAV_CMD_NAV_WAYPOINT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, lat, lon, 8.0, 0.0, 3.0)
+
+
+def _speed(m_s: float) -> tuple:
+    return (M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_FRAME_MISSION, 0.0, 0.0, math.nan, 1.0, m_s)
+
+
+RTL = (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_FRAME_MISSION, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _mavsdk_plugin_mission(lat: float, lon: float) -> list[tuple]:
+    """MAVSDK's mission plugin with speeds and return-to-launch: WP, SPEED, WP, SPEED, WP, SPEED, RTL."""
+    d = 15.0 / METRES_PER_DEG_LAT
+    return [_waypoint(lat + d, lon), _speed(3.0), _waypoint(lat + d, lon + 1.5 * d), _speed(5.0),
+            _waypoint(lat, lon + 1.5 * d), _speed(4.0), RTL]
+
+
+def _sih_trace_mission(lat: float, lon: float) -> list[tuple]:
+    """The SIH trace's layout (mission.csv): TAKEOFF, WP, WP, WP, RTL."""
+    d = 15.0 / METRES_PER_DEG_LAT
+    takeoff = (M.MAV_CMD_NAV_TAKEOFF, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, lat, lon, 8.0, 0.0, 0.0)
+    return [takeoff, _waypoint(lat + d, lon), _waypoint(lat + d, lon + 1.5 * d), _waypoint(lat, lon + 1.5 * d), RTL]
+
+
+@pytest.mark.parametrize(
+    ("layout", "reported"),
+    [
+        (_mavsdk_plugin_mission, [1, 3, 6]),  # measured on PX4 SITL with this layout: 1, 3, 6 of 7
+        (_sih_trace_mission, [0, 1, 2, 4]),  # px4-sih-traces/mission.csv: the waypoint before RTL is not reported
+    ],
+    ids=["mavsdk-plugin-speeds-rtl", "sih-trace-takeoff-rtl"],
+)
+@pytest.mark.timeout(180)
+def test_mission_item_reached_is_reported_as_px4_reports_it(autopilot_factory, gcs_factory, until, layout, reported):
+    ap = autopilot_factory(instance=74, speedup=8.0, estimator_noise_m=0.0)
+    gcs = gcs_factory(74)
+    gcs.wait_heartbeat()
+    gcs.wait_ready()
+    lat, lon, _ = ap.frame.to_global(np.zeros(3))
+    items = layout(lat, lon)
+    _upload_mission(gcs, items)
+    assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [ACCEPTED]
+    assert gcs.set_mode(MainMode.AUTO, AutoSubMode.MISSION, armed=True)[-1:] == [ACCEPTED]
+    seen: list[int] = []
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(items) - 1 not in seen:
+        msg = gcs.recv("MISSION_ITEM_REACHED", 2.0)
+        if msg is not None and (not seen or seen[-1] != msg.seq):
+            seen.append(msg.seq)
+    assert seen == reported
