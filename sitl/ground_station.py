@@ -17,12 +17,30 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Self
 
+import numpy as np
 from pymavlink import mavutil
+
+from sitl.px4_modes import FlightMode
 
 mavlink = mavutil.mavlink
 
 QGC_SYSTEM_ID = 245  # QGroundControl's default MAVLink system id
 QGC_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
+# streams PX4's GCS link sends at 50 Hz: only their latest value is kept (see snapshot)
+_NOT_KEPT = frozenset({"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE", "ATTITUDE_QUATERNION",
+                       "ATTITUDE_TARGET", "POSITION_TARGET_LOCAL_NED", "SERVO_OUTPUT_RAW", "HIGHRES_IMU"})
+
+
+@dataclass(frozen=True)
+class SeenVehicle:
+    """What the ground station sees of the vehicle (its estimate, not the truth): the fields of
+    :meth:`sitl.MockAutopilot.snapshot` that walkers and evaluations read, so they run on real PX4 too."""
+
+    mode: FlightMode | None
+    armed: bool
+    position_ned_m: np.ndarray
+    velocity_ned_m_s: np.ndarray
+    yaw_rad: float
 
 
 @dataclass(frozen=True)
@@ -44,6 +62,7 @@ class GroundStation:
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=system_id,
                                                source_component=component_id)
         self.heard: deque[Heard] = deque(maxlen=20_000)
+        self._latest: dict[str, dict] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._beat, name="gcs-heartbeat", daemon=True),
@@ -80,6 +99,20 @@ class GroundStation:
         beats = self.messages("HEARTBEAT")
         return int(beats[-1].fields["custom_mode"]) if beats else None
 
+    def snapshot(self) -> SeenVehicle:
+        """The latest HEARTBEAT, LOCAL_POSITION_NED and ATTITUDE as one view (NaN until heard)."""
+        with self._lock:
+            latest = dict(self._latest)
+        beat, pos, att = latest.get("HEARTBEAT"), latest.get("LOCAL_POSITION_NED"), latest.get("ATTITUDE")
+        nan3 = np.full(3, np.nan)
+        return SeenVehicle(
+            FlightMode.from_custom_mode(int(beat["custom_mode"])) if beat else None,
+            bool(beat and beat["base_mode"] & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+            np.array([pos["x"], pos["y"], pos["z"]], float) if pos else nan3,
+            np.array([pos["vx"], pos["vy"], pos["vz"]], float) if pos else nan3,
+            float(att["yaw"]) if att else float("nan"),
+        )
+
     def wait_heard(self, msg_type: str, timeout_s: float, since_s: float = 0.0) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
@@ -103,6 +136,20 @@ class GroundStation:
             time.sleep(0.02)
         return results
 
+    def global_origin(self, timeout_s: float = 5.0) -> tuple[float, float, float] | None:
+        """The local frame's WGS84 origin (latitude, longitude deg, altitude m AMSL), asked for with
+        MAV_CMD_REQUEST_MESSAGE(GPS_GLOBAL_ORIGIN): PX4 sends it only when it changes."""
+        since = time.monotonic()
+        deadline = since + timeout_s
+        while time.monotonic() < deadline:
+            self.conn.mav.command_long_send(self.target_system, mavlink.MAV_COMP_ID_AUTOPILOT1,
+                                            mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                            mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 0, 0, 0, 0, 0, 0)
+            if self.wait_heard("GPS_GLOBAL_ORIGIN", 1.0, since):
+                f = self.messages("GPS_GLOBAL_ORIGIN", since)[-1].fields
+                return f["latitude"] * 1e-7, f["longitude"] * 1e-7, f["altitude"] * 1e-3
+        return None
+
     # --- threads ---------------------------------------------------------------------------------
     def _beat(self) -> None:
         while not self._stop.is_set():
@@ -122,5 +169,8 @@ class GroundStation:
                 continue
             if msg.get_srcSystem() != self.target_system:
                 continue
+            fields = msg.to_dict()
             with self._lock:
-                self.heard.append(Heard(time.monotonic(), msg.get_type(), msg.to_dict()))
+                self._latest[msg.get_type()] = fields
+                if msg.get_type() not in _NOT_KEPT:
+                    self.heard.append(Heard(time.monotonic(), msg.get_type(), fields))

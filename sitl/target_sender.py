@@ -48,10 +48,13 @@ class TargetSender(threading.Thread):
 
     ``hold_s = (stop, start)``: MAVSDK's stop() that many seconds into the walk and start()
     again at the second (the walker walks on); ``results`` lists what those calls returned.
+    ``silent_after_walk``: once the walk is over the phone stops sending (the target is lost),
+    instead of sending the walker standing at the end.
     """
 
     def __init__(self, autopilot, frame, legs: list, start_ned_m, port: int, rate_hz: float = 10.0,
-                 via: str = "pymavlink", seed: int = 7, hold_s: tuple[float, float] | None = None) -> None:
+                 via: str = "pymavlink", seed: int = 7, hold_s: tuple[float, float] | None = None,
+                 silent_after_walk: bool = False) -> None:
         super().__init__(daemon=True, name=f"target-sender-{via}")
         if via not in ("pymavlink", "mavsdk"):
             raise ValueError(f"via must be 'pymavlink' or 'mavsdk', got {via!r}")
@@ -60,6 +63,7 @@ class TargetSender(threading.Thread):
         self.autopilot, self.frame, self.port, self.via = autopilot, frame, port, via
         self.period_s = 1.0 / rate_hz
         self.hold_s = hold_s
+        self.silent_after_walk = silent_after_walk
         self.walker = Walker(list(legs), start_ned_m=np.array(start_ned_m, float), seed=seed)
         self.stop_event = threading.Event()
         self.truth: list[TruthSample] = []
@@ -95,6 +99,8 @@ class TargetSender(threading.Thread):
                                                   float(snap.yaw_rad), snap.mode, w.position_ned_m.copy(),
                                                   w.velocity_ned_m_s.copy(), float(w.heading_rad), (w.leg_index, w.leg_kind)))
                 last = now
+                if self.silent_after_walk and self.walker.state.finished:
+                    continue
                 if now >= next_send:
                     next_send = now + self.period_s
                     p = self.walker.state.position_ned_m
