@@ -1,0 +1,75 @@
+"""A route planned by ``buddydrone plan`` on the bundled OSM map, exported as a QGroundControl ``.plan``,
+imported by MAVSDK's QGC importer and flown to the end by real PX4 SITL (home at the route's start),
+a ground station connected; every waypoint is passed within 3 m."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+pytestmark = pytest.mark.timeout(300)
+
+START = (57.1478141, -2.1022926)  # Schoolhill, Aberdeen (on the bundled map)
+END = (57.14786, -2.10072)  # ~95 m east along the same street
+NAV_WAYPOINT = 16
+
+
+def _metres(lat_a: float, lon_a: float, lat_b: float, lon_b: float) -> float:
+    return math.hypot((lat_a - lat_b) * 111_111.0, (lon_a - lon_b) * 111_111.0 * math.cos(math.radians(lat_a)))
+
+
+async def test_qgc_plan_from_the_route_planner_is_flown_by_real_px4(px4_factory, tmp_path):
+    plan_path = tmp_path / "route.plan"
+    proc = subprocess.run([sys.executable, "-m", "mission.cli", "plan", "--from", f"{START[0]},{START[1]}", "--to",
+                           f"{END[0]},{END[1]}", "--plan", str(plan_path)],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    plan = json.loads(plan_path.read_text())
+    waypoints = [(i["params"][4], i["params"][5]) for i in plan["mission"]["items"] if i["command"] == NAV_WAYPOINT]
+    assert len(waypoints) >= 2
+    sim, gcs = px4_factory(home=(START[0], START[1], 60.0))
+    mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    closest = [math.inf] * len(waypoints)
+    try:
+        await mavsdk.add_any_connection(sim.ports.api_url)
+        system = await mavsdk.first_autopilot(timeout_s=15.0)
+        tel, mission = TelemetryAsync(system), MissionRawAsync(system)
+        async for health in tel.subscribe_health():
+            if health.is_global_position_ok and health.is_home_position_ok and health.is_armable:
+                break
+        imported = await mission.import_qgroundcontrol_mission(str(plan_path))
+        await mission.upload_mission(imported.mission_items)
+        await ActionAsync(system).arm()
+        await mission.start_mission()
+
+        async def watch() -> None:
+            async for pos in tel.subscribe_position():
+                for k, (lat, lon) in enumerate(waypoints):
+                    closest[k] = min(closest[k], _metres(pos.latitude_deg, pos.longitude_deg, lat, lon))
+
+        watcher = asyncio.create_task(watch())
+        total = len(imported.mission_items)
+        try:
+            async def finished() -> None:
+                async for progress in mission.subscribe_mission_progress():
+                    if progress.total == total and progress.current >= total:
+                        return
+            await asyncio.wait_for(finished(), 180.0)
+        finally:
+            watcher.cancel()
+        await ActionAsync(system).return_to_launch()
+    finally:
+        mavsdk.destroy()
+    print("closest approach to each waypoint (m):", [round(c, 2) for c in closest])
+    assert all(c < 3.0 for c in closest), closest
+    reached = sorted({int(h.fields["seq"]) for h in gcs.messages("MISSION_ITEM_REACHED")})
+    assert reached, "the ground station saw no MISSION_ITEM_REACHED"
