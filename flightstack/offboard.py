@@ -231,8 +231,9 @@ class OffboardSession:
         if self.active:
             try:
                 await self._leave_safely()
-            except Exception:
-                log.exception("could not leave offboard cleanly (%s)", reason)
+            except Exception as exc:  # a message for the user, the traceback for debugging
+                log.error("could not leave offboard cleanly (%s): %s", reason, exc)
+                log.debug("leaving offboard failed", exc_info=True)
         await self._end(self.end_reason or reason)
 
     def stats(self) -> StreamStats:
@@ -280,10 +281,11 @@ class OffboardSession:
         try:
             if self.active:
                 await self._leave_safely()
-        except Exception:
+        except Exception as leave_error:
             if exc is None:
                 raise
-            log.exception("could not leave offboard cleanly while handling %r", exc)
+            log.error("could not leave offboard cleanly while handling %r: %s", exc, leave_error)
+            log.debug("leaving offboard failed", exc_info=True)
         finally:
             await self._end(self.end_reason or "session closed")
             if self._link_task is not None:

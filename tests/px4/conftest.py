@@ -4,7 +4,7 @@ Every test here flies real PX4, as users fly it: a pymavlink GCS (system 245,
 component 190, HEARTBEAT at 1 Hz, what QGroundControl does) is on PX4's GCS
 link for the whole flight, and PX4 forwards its traffic to the API link where
 MAVSDK listens. Each test gets its own PX4 process with its own temporary
-rootfs (PX4's defaults every time), on instances 4-9, which no mock test uses
+rootfs (PX4's defaults every time), on instances 4, 5, 6 and 8, which no mock test uses
 at the same time (tests run one at a time; PX4 instances above 9 would share
 the API port 14549). PX4 runs in lockstep at real time or slower (0.7x on this
 2-core machine), so flights are kept short.
@@ -22,7 +22,7 @@ import pytest
 from sitl.ground_station import GroundStation
 from sitl.px4_sitl import Px4Sitl, default_build_dir
 
-_instances = itertools.cycle(range(4, 10))
+_instances = itertools.cycle((4, 5, 6, 8))  # 7 and 9 are mock instances of other tests
 
 
 def pytest_collection_modifyitems(config, items) -> None:

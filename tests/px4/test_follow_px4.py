@@ -78,6 +78,11 @@ def test_follow_flies_the_px4_walk_on_real_px4_and_holds_on_target_loss(px4, tmp
     height = -drone[settled, 2] + figures["height_reference"]["down_m"]
     print(f"real PX4: distance {dist[settled].min():.2f}-{dist[settled].max():.2f} m, RMS error "
           f"{np.sqrt(np.mean((dist[settled] - 5.0) ** 2)):.2f} m; height {height.min():.2f}-{height.max():.2f} m")
+    homes = gcs.messages("HOME_POSITION")
+    home_alt = np.array([h.fields["altitude"] * 1e-3 for h in homes])
+    home_down = np.array([h.fields["z"] for h in homes])
+    print(f"HOME_POSITION over the flight ({len(homes)} messages): altitude moved {np.ptp(home_alt):.2f} m, "
+          f"local down {np.ptp(home_down):.2f} m (heights are measured from the take-off ground instead)")
     assert dist.min() > 2.0  # never close to the walker, approach included (PX4 Follow-Me: ~1 m)
     assert np.sqrt(np.mean((dist[settled] - 5.0) ** 2)) < 1.5
     assert dist[settled].max() < 9.0
