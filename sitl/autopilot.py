@@ -22,6 +22,7 @@ import math
 import select
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -148,6 +149,23 @@ class _LinkEndpoint:
         self.streams = StreamSchedule(rates)
         self.mission = MissionProtocol(link.send, link.mav, ap._mission_items, ap._store_mission, ap._announce_now)
         self.param_queue: list[int] = []
+        # PX4's STATUSTEXT stream sends only while the link hears a MAV_TYPE_GCS HEARTBEAT
+        # (streams/STATUSTEXT.hpp: ``if (_mavlink->is_gcs_connected())``; mavlink_main.h: is_gcs_connected() is
+        # telemetry_status.heartbeat_type_gcs, which MavlinkReceiver::CheckHeartbeats keeps true for
+        # telemetry_status_s::HEARTBEAT_TIMEOUT_US = 2.5 s after the last one).  Texts published meanwhile stay
+        # in the link's mavlink_log subscription and go out once a GCS beats, unless older than 5 s (stale).
+        self.gcs_heartbeat_wall_s = -math.inf
+        self.gcs_heartbeat_boot_s = -math.inf
+        self.pending_texts: deque[tuple[float, int, str, int]] = deque(maxlen=8)  # mavlink_log's ORB queue
+
+    def gcs_connected(self, boot_s: float) -> bool:
+        """PX4's is_gcs_connected(): a GCS HEARTBEAT within HEARTBEAT_TIMEOUT_US (either clock, for speedups)."""
+        return (time.monotonic() - self.gcs_heartbeat_wall_s <= GCS_HEARTBEAT_TIMEOUT_S
+                or boot_s - self.gcs_heartbeat_boot_s <= GCS_HEARTBEAT_TIMEOUT_S)
+
+
+GCS_HEARTBEAT_TIMEOUT_S = 2.5  # msg/TelemetryStatus.msg HEARTBEAT_TIMEOUT_US = 2500000
+STALE_TEXT_S = 5.0  # STATUSTEXT.hpp: "don't send stale messages" (hrt_elapsed_time(&timestamp) < 5_s)
 
 
 class MockAutopilot:
@@ -447,6 +465,12 @@ class MockAutopilot:
                 self._broadcast(lambda mav: self._mission_current_msg(mav))
             elif ev == "mission_finished":
                 self._broadcast(lambda mav: self._mission_current_msg(mav))
+                if st.in_air and st.nav_mode == FlightMode.MISSION and "rtl_requested" not in events:
+                    # PX4 (v1.17 SITL, measured): "Mission finished, loitering", then the mode is AUTO.LOITER
+                    # (the navigator reports the mission mode completed; commander takes Hold).
+                    st.set_nav_mode(FlightMode.LOITER)
+                    st.set_user_mode(FlightMode.LOITER)
+                    self.navigator.activate(FlightMode.LOITER, st, self._est_pos, self._est_vel, self.vehicle.state.yaw_rad)
             elif ev == "rtl_requested":
                 st.set_user_mode(FlightMode.LOITER)
                 st.set_nav_mode(FlightMode.RTL)
@@ -509,8 +533,14 @@ class MockAutopilot:
             level = {0: logging.CRITICAL, 2: logging.ERROR, 4: logging.WARNING}.get(a.severity, logging.INFO)
             log.log(level, "%s", a.text.rstrip("\t"))
             for ep in self._endpoints:
-                for msg in messages.statustext_chunks(ep.link.mav, a.severity, a.text, self._statustext_id):
-                    ep.link.send(msg)
+                ep.pending_texts.append((st.time_s, a.severity, a.text, self._statustext_id))
+        for ep in self._endpoints:
+            if ep.pending_texts and ep.gcs_connected(st.time_s):
+                while ep.pending_texts:
+                    at_s, severity, text, text_id = ep.pending_texts.popleft()
+                    if st.time_s - at_s < STALE_TEXT_S:
+                        for msg in messages.statustext_chunks(ep.link.mav, severity, text, text_id):
+                            ep.link.send(msg)
         if st.mode_changed:
             st.mode_changed = False
             self._broadcast(lambda mav: messages.current_mode(mav, st))
@@ -644,6 +674,9 @@ class MockAutopilot:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             ep.link.last_partner_heartbeat_wall_s = time.monotonic()
+            if msg.type == mavlink.MAV_TYPE_GCS:
+                ep.gcs_heartbeat_wall_s = ep.link.last_partner_heartbeat_wall_s
+                ep.gcs_heartbeat_boot_s = self.status.time_s
             return
         if hasattr(msg, "target_system") and not self._targets_us(msg):
             return
@@ -718,7 +751,12 @@ class MockAutopilot:
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             self._ack(ep, msg, self._takeoff(p))
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
-            self._ack(ep, msg, self.commander.set_mode(FlightMode.LAND, intended=False))
+            # Commander::handle_command, VEHICLE_CMD_NAV_LAND: "Landing at current position" once the
+            # transition to AUTO_LAND is taken, "Landing denied! Please land manually" if not.
+            result = self.commander.set_mode(FlightMode.LAND, intended=False)
+            if result == ACCEPTED:
+                self.status.announce(SEVERITY_INFO, "Landing at current position")
+            self._ack(ep, msg, result)
         elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self._ack(ep, msg, self.commander.set_mode(FlightMode.RTL, intended=False))
         elif cmd == mavlink.MAV_CMD_MISSION_START:
@@ -800,8 +838,7 @@ class MockAutopilot:
                 return DENIED
             self.navigator.requested_takeoff_alt_m = altitude
         else:
-            self.navigator.requested_takeoff_alt_m = math.nan
-            st.announce(SEVERITY_INFO, f"Using default takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.1f} m")
+            self.navigator.requested_takeoff_alt_m = math.nan  # "Using default takeoff altitude" when it flies
         return self.commander.set_mode(FlightMode.TAKEOFF, intended=False)
 
     def _reposition(self, p: list[float], frame: int) -> int:

@@ -24,11 +24,12 @@ FENCE = Geofence(max_horizontal_distance_m=25.0, min_height_m=1.0, max_height_m=
 _IGNORE_POSITION = 1 | 2 | 4
 
 
-async def _airborne(sitl, sniffer_factory=None, speedup: float = 5.0, altitude_m: float = 3.0):
+async def _airborne(sitl, sniffer_factory=None, speedup: float = 5.0, altitude_m: float = 3.0,
+                    ground_station: bool = False):
     ap, instance = sitl(speedup=speedup)
     sniffer = sniffer_factory(instance) if sniffer_factory else None
     url = sniffer.url if sniffer else f"udpin://0.0.0.0:{14540 + instance}"
-    vehicle = await Vehicle.connect(url, timeout_s=10.0)
+    vehicle = await Vehicle.connect(url, timeout_s=10.0, ground_station=ground_station)
     await vehicle.arm()
     await vehicle.takeoff(altitude_m)
     await vehicle.wait_for(lambda s: s.flight_mode == FlightMode.HOLD, 20.0)
@@ -106,8 +107,9 @@ async def test_refused_setpoints_never_reach_the_wire(sitl, sniffer_factory):
 
 
 async def test_a_planner_that_blocks_for_two_seconds_does_not_trip_the_offboard_failsafe(sitl):
-    # speedup 3: 2 s of wall clock are 6 s of PX4 time, six times COM_OF_LOSS_T.
-    ap, _, vehicle, _ = await _airborne(sitl, speedup=3.0)
+    # speedup 3: 2 s of wall clock are 6 s of PX4 time, six times COM_OF_LOSS_T. As a ground station, so that
+    # a "Failsafe activated" text would reach us (PX4 sends STATUSTEXT only to a link that hears a GCS heartbeat).
+    ap, _, vehicle, _ = await _airborne(sitl, speedup=3.0, ground_station=True)
     try:
         async with vehicle.offboard(fence=FENCE) as session:
             await session.set(position_ned_m=(3.0, 0.0, -3.3))

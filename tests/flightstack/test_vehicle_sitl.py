@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 import time
 
@@ -26,7 +27,8 @@ def _url(instance: int) -> str:
 
 async def test_connect_health_arm_takeoff_land_with_a_coherent_state(sitl):
     ap, instance = sitl(speedup=5.0)
-    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0)
+    # As a ground station: PX4 sends STATUSTEXT ("Landing detected") only to a link that hears a GCS heartbeat.
+    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0, ground_station=True)
     try:
         state = vehicle.state()
         assert state.health.global_position_ok and state.health.home_position_ok and state.health.armable
@@ -79,7 +81,8 @@ async def test_health_timeout_names_what_is_missing(sitl):
 async def test_refused_arm_carries_the_autopilots_reason(sitl):
     ap, instance = sitl(speedup=5.0)
     ap.faults.gps_lost = True
-    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0, wait_healthy=False)
+    # the reason comes as a STATUSTEXT, which PX4 sends only to a ground station
+    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0, wait_healthy=False, ground_station=True)
     try:
         await vehicle.wait_for(lambda s: s.heartbeat_age_s() < 1.0, 5.0)
         with pytest.raises(CommandRejected) as err:
@@ -108,7 +111,7 @@ async def test_takeoff_needs_arming_and_a_sane_altitude(sitl):
 async def test_a_refused_mode_change_is_caught_although_mavsdk_reports_success(sitl):
     """PX4's first ACK to DO_SET_MODE is always ACCEPTED; the refusal is only visible in telemetry."""
     _ap, instance = sitl(speedup=5.0)
-    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0, mode_timeout_s=1.5)
+    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0, mode_timeout_s=1.5, ground_station=True)
     try:
         await vehicle.arm()
         with pytest.raises(ModeChangeRejected) as err:
@@ -116,6 +119,24 @@ async def test_a_refused_mode_change_is_caught_although_mavsdk_reports_success(s
         assert err.value.expected == "MISSION" and err.value.actual != "MISSION"
         assert any("currently not available" in t for t in err.value.status_texts), err.value.status_texts
         await vehicle.disarm()
+    finally:
+        await vehicle.close()
+
+
+async def test_a_companion_computer_gets_no_statustext_as_from_px4(sitl):
+    """PX4 sends STATUSTEXT on a link only while it hears a MAV_TYPE_GCS HEARTBEAT there (STATUSTEXT.hpp,
+    is_gcs_connected()); Vehicle.connect beats as a companion computer by default, so a refused arm comes
+    without the autopilot's reason, as on real PX4."""
+    ap, instance = sitl(speedup=5.0)
+    ap.faults.gps_lost = True
+    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0, wait_healthy=False)
+    try:
+        await vehicle.wait_for(lambda s: s.heartbeat_age_s() < 1.0, 5.0)
+        with pytest.raises(CommandRejected) as err:
+            await vehicle.arm()
+        await asyncio.sleep(0.5)
+        assert not err.value.status_texts and not vehicle.status_texts()
+        assert not ap.snapshot().armed
     finally:
         await vehicle.close()
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import socket
+import threading
 import time
 from collections.abc import Iterator
 
@@ -29,8 +30,27 @@ class GroundStation:
         except OSError:
             self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024 * 1024)
         self.texts: list[str] = []
+        # As QGC/MAVSDK do, beat as a ground station (1 Hz): PX4 sends STATUSTEXT on a link only while it hears
+        # a MAV_TYPE_GCS HEARTBEAT there (STATUSTEXT.hpp, is_gcs_connected()), and so does the mock.
+        self._closed = threading.Event()
+        self._send_lock = threading.Lock()
+        self._beat()
+        threading.Thread(target=self._beat_loop, daemon=True).start()
+
+    def _beat(self) -> None:
+        with self._send_lock:
+            self.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                    mavutil.mavlink.MAV_STATE_ACTIVE)
+
+    def _beat_loop(self) -> None:
+        while not self._closed.wait(1.0):
+            try:
+                self._beat()
+            except OSError:
+                return
 
     def close(self) -> None:
+        self._closed.set()
         self.conn.close()
 
     def wait_heartbeat(self, timeout_s: float = 10.0):
