@@ -137,7 +137,18 @@ class Navigator:
         self._phase_started_s = status.time_s
         self.trajectory.reset(position, velocity)
         if mode == FlightMode.TAKEOFF:
-            self._start_takeoff(status, position, self._takeoff_altitude_m(self.requested_takeoff_alt_m))
+            # Takeoff::set_takeoff_position (on_activation) says it; the navigator runs no mode while disarmed
+            # (navigator_main.cpp: "Do not execute any state machine while we are disarmed"), so an armed
+            # vehicle hears it and a disarmed NAV_TAKEOFF is silent.
+            if not (math.isfinite(self.requested_takeoff_alt_m) and self.requested_takeoff_alt_m > 0):
+                status.announce(SEVERITY_INFO, f"Using default takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.1f} m")
+            if math.isfinite(self.requested_takeoff_alt_m) and self.requested_takeoff_alt_m > 0:
+                self._start_takeoff(status, position, self.requested_takeoff_alt_m)
+            else:
+                # Takeoff::set_takeoff_position: default target = the current altitude (get_takeoff_base_altitude,
+                # the global altitude) + MIS_TAKEOFF_ALT, not home + MIS_TAKEOFF_ALT (home is 0.2-0.5 m off).
+                home_z = status.home.local_ned_m[2] if status.home else 0.0
+                self._start_takeoff(status, position, home_z - position[2] + self.params["MIS_TAKEOFF_ALT"])
         elif mode == FlightMode.LOITER:
             if status.in_air:
                 self.trajectory.brake(self._limits())
@@ -437,8 +448,15 @@ class Navigator:
         if target is None:
             return None
         if self._mode == FlightMode.TAKEOFF:
-            # PX4 hands over to Hold ~0.3 m below the takeoff altitude, still climbing.
-            if position[2] <= target[2] + 0.3:
+            # PX4 hands over to Hold once the altitude is within the altitude acceptance radius, still climbing:
+            # MissionBlock::is_mission_item_reached_or_completed (NAV_CMD_TAKEOFF, rotary wing) takes
+            # NAV_MC_ALT_RAD (0.8 m), halved where the takeoff altitude is below it ("require only altitude").
+            home_z = status.home.local_ned_m[2] if status.home else 0.0
+            takeoff_alt = home_z - target[2]  # PX4: the item's altitude above home
+            alt_rad = self.params["NAV_MC_ALT_RAD"]
+            if 0.0 < takeoff_alt < alt_rad:
+                alt_rad = takeoff_alt / 2.0
+            if position[2] <= target[2] + alt_rad:
                 status.landed_state = LANDED_IN_AIR
                 self.events.append("takeoff_done")
                 self.phase = Phase.GOTO  # keep flying the climb trajectory to the target
