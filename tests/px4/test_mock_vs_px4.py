@@ -8,8 +8,8 @@ each autopilot's own clock (``time_boot_ms``), so PX4 running at ~0.7x real time
 What must be equal: the HEARTBEAT mode sequence, every COMMAND_ACK result, the MISSION_ITEM_REACHED seqs, and
 which STATUSTEXTs are said. What may differ, and by how much, is in TOLERANCES, each with its reason.
 
-Three divergences were known when this was written and were being fixed in ``sitl``; a comparison that fails
-only because of one of them is an xfail naming it (strict=False), so these tests pass before and after the fix.
+Three divergences known when this was written (0xFF8 mask, REACHED seqs, reposition in the takeoff) have been
+fixed in ``sitl``; their xfail wrappers are gone, so a regression fails.
 """
 
 from __future__ import annotations
@@ -134,14 +134,14 @@ def test_takeoff_and_land_follow_px4s_modes_texts_and_timings():
 
 def test_offboard_in_the_air_refusal_0xff8_stream_and_offboard_loss_to_hold():
     """OFFBOARD refused with no stream, accepted with a 0xFF8 stream; loss with COM_OBL_RC_ACT 5 -> Hold after ~1 s."""
-    judge(*run_both(offboard_in_the_air, mock_instance=82), _known(MASK_0XFF8))
+    judge(*run_both(offboard_in_the_air, mock_instance=82))
 
 
 def test_mission_with_speed_changes_reports_items_reached_as_px4():
     """DO_CHANGE_SPEED between waypoints: the MISSION_ITEM_REACHED seqs, the legs' speeds, the mission's end."""
-    judge(*run_both(mission_with_speed_changes, mock_instance=83), _known(REACHED_NON_POSITION))
+    judge(*run_both(mission_with_speed_changes, mock_instance=83))
 
 
 def test_reposition_one_second_into_the_takeoff_goes_there():
     """DO_REPOSITION (as MAVSDK's goto_location) 1 s after NAV_TAKEOFF: accepted, and the vehicle flies there."""
-    judge(*run_both(reposition_during_takeoff, mock_instance=84), _known(REPOSITION_IN_TAKEOFF))
+    judge(*run_both(reposition_during_takeoff, mock_instance=84))
