@@ -156,7 +156,7 @@ class _LinkEndpoint:
         # in the link's mavlink_log subscription and go out once a GCS beats, unless older than 5 s (stale).
         self.gcs_heartbeat_wall_s = -math.inf
         self.gcs_heartbeat_boot_s = -math.inf
-        self.pending_texts: deque[tuple[float, int, str, int]] = deque(maxlen=8)  # mavlink_log's ORB queue
+        self.pending_texts: deque[tuple[float, float, int, str, int]] = deque(maxlen=8)  # mavlink_log's ORB queue
 
     def gcs_connected(self, boot_s: float) -> bool:
         """PX4's is_gcs_connected(): a GCS HEARTBEAT within HEARTBEAT_TIMEOUT_US (either clock, for speedups)."""
@@ -533,12 +533,12 @@ class MockAutopilot:
             level = {0: logging.CRITICAL, 2: logging.ERROR, 4: logging.WARNING}.get(a.severity, logging.INFO)
             log.log(level, "%s", a.text.rstrip("\t"))
             for ep in self._endpoints:
-                ep.pending_texts.append((st.time_s, a.severity, a.text, self._statustext_id))
+                ep.pending_texts.append((st.time_s, time.monotonic(), a.severity, a.text, self._statustext_id))
         for ep in self._endpoints:
             if ep.pending_texts and ep.gcs_connected(st.time_s):
                 while ep.pending_texts:
-                    at_s, severity, text, text_id = ep.pending_texts.popleft()
-                    if st.time_s - at_s < STALE_TEXT_S:
+                    at_s, at_wall_s, severity, text, text_id = ep.pending_texts.popleft()
+                    if st.time_s - at_s < STALE_TEXT_S or time.monotonic() - at_wall_s < STALE_TEXT_S:  # either clock
                         for msg in messages.statustext_chunks(ep.link.mav, severity, text, text_id):
                             ep.link.send(msg)
         if st.mode_changed:

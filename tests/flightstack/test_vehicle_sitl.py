@@ -85,6 +85,11 @@ async def test_refused_arm_carries_the_autopilots_reason(sitl):
     vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0, wait_healthy=False, ground_station=True)
     try:
         await vehicle.wait_for(lambda s: s.heartbeat_age_s() < 1.0, 5.0)
+        # MAVSDK beats at 1 Hz: until the autopilot has heard one, PX4 (and the mock) hold the texts back
+        for _ in range(50):
+            if ap._endpoints[0].gcs_connected(ap.status.time_s):
+                break
+            await asyncio.sleep(0.05)
         with pytest.raises(CommandRejected) as err:
             await vehicle.arm()
         assert err.value.result is not None  # MAVSDK's ActionResult name

@@ -81,8 +81,10 @@ def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs, un
     assert detected == pytest.approx(1.7, abs=0.4)  # SIH: arm -> "Takeoff detected" 1.9 s, NAV_TAKEOFF sent 0.22 s after arm
     assert liftoff == pytest.approx(4.1, abs=0.8)  # MPC_TKO_RAMP_T ramp before liftoff
     assert to_hold == pytest.approx(6.6, abs=1.2)  # AUTO.TAKEOFF -> AUTO.LOITER while climbing
-    assert 1.9 <= hold_height - 0.3 <= 2.4  # ... at about 2.2 m above home
-    assert 2.7 <= peak <= 3.15  # SIH ground truth peaks at 2.92 m above the ground
+    # ... once within NAV_MC_ALT_RAD (0.8 m) of MIS_TAKEOFF_ALT (mission_block.cpp): 1.70-1.72 m above the ground on
+    # PX4 v1.17 SITL; the SIH trace's "~2.2 m" is LOCAL_POSITION_NED -z with its ground at z = -0.52 m, i.e. 1.71 m
+    assert hold_height == pytest.approx(1.7, abs=0.3)
+    assert 2.3 <= peak <= 3.0  # live PX4 v1.17 SITL 2.35-2.47 m (estimate); SIH trace 2.74 m (estimate), 2.92 m GT
     assert 6.5 <= reach95 <= 12.0  # PX4 SIH 10.9 s; our climb converges faster (docs/sitl.md)
     assert touchdown == pytest.approx(5.6, abs=1.2)
     assert on_ground == pytest.approx(9.3, abs=1.2)
