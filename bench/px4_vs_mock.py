@@ -17,6 +17,7 @@ PX4 is instance 9, the mock instance 86 by default (instances 80-89 are this mod
 
     python bench/px4_vs_mock.py                    # about 50 s
     python bench/px4_vs_mock.py --json fidelity.json
+    python bench/px4_vs_mock.py --follow           # and the follower's figures on both (about 5 minutes)
 """
 
 from __future__ import annotations
@@ -196,6 +197,78 @@ def _name(mode: FlightMode | None) -> str:
     return "-" if mode is None else mode.px4_name.removeprefix("AUTO.")
 
 
+# --- the follower on both ------------------------------------------------------------------------------------------
+FOLLOW_FIGURES = [
+    ("distance_rms_m", "distance RMS error vs 5 m", "m"),
+    ("distance_min_m", "distance min", "m"),
+    ("distance_max_m", "distance max", "m"),
+    ("height_rms_m", "height RMS error vs 5 m", "m"),
+    ("behind_angle_rms_deg", "angle off behind, RMS", "deg"),
+    ("behind_angle_max_deg", "angle off behind, max", "deg"),
+    ("yaw_error_rms_deg", "yaw error, RMS", "deg"),
+    ("yaw_error_max_deg", "yaw error, max", "deg"),
+    ("setpoint_jerk_rms_m_s3", "setpoint jerk RMS", "m/s3"),
+    ("setpoint_jerk_peak_m_s3", "setpoint jerk peak", "m/s3"),
+    ("drag_coefficient_1_s", "drag learnt (SIH: 1)", "1/s"),
+]
+
+
+def follow_on(autopilot: str, instance: int, port: int) -> dict[str, float]:
+    """``buddydrone follow`` through PX4 Follow-Me's walk (10 Hz FOLLOW_TARGET, Hold on target loss) on one
+    autopilot, a ground station connected to PX4; the command's own report (the same definitions on both)."""
+    import contextlib
+    import io
+    import tempfile
+
+    from controllers import follow_cli
+    from mission.geodesy import LocalFrame
+    from sitl import MockAutopilot, SitlConfig
+    from sitl.ground_station import GroundStation
+    from sitl.px4_sitl import Px4Sitl
+    from sitl.target_sender import TargetSender
+    from sitl.walker import px4_followme_walk
+
+    parser = argparse.ArgumentParser()
+    follow_cli.add_arguments(parser)
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
+        report_path = Path(tmp) / "follow.json"
+        if autopilot == "px4":
+            sim = stack.enter_context(Px4Sitl(instance))
+            gcs = stack.enter_context(GroundStation(sim.ports.gcs_local_port, sim.ports.system_id))
+            origin, source, url = gcs.global_origin(), gcs, sim.ports.api_url
+        else:
+            ap = MockAutopilot(SitlConfig(instance=instance)).start()
+            stack.callback(ap.stop)
+            origin, source, url = SitlConfig().home, ap, f"udpin://0.0.0.0:{14540 + instance}"
+        sender = TargetSender(source, LocalFrame(*origin), px4_followme_walk(), (6.0, 0.0, 0.0), port, rate_hz=10.0,
+                              silent_after_walk=True)
+        sender.start()
+        stack.callback(sender.stop)
+        args = parser.parse_args(["--connect", url, "--target", f"udpin://0.0.0.0:{port}", "--distance-m", "5",
+                                  "--height-m", "5", "--lost-timeout-s", "3", "--duration-s", "150",
+                                  "--report", str(report_path)])
+        with contextlib.redirect_stdout(io.StringIO()):
+            rc = follow_cli.run(args)
+        if rc != 0 or not report_path.exists():
+            raise RuntimeError(f"follow on {autopilot} ended with {rc}")
+        return json.loads(report_path.read_text())
+
+
+def follow_table(px4: dict, mock: dict) -> str:
+    from controllers.evaluation import PX4_FOLLOW_ME_10HZ
+
+    lines = [f"{'buddydrone follow, PX4 Follow-Me walk, 10 Hz':<40} {'unit':>4} {'PX4':>8} {'mock':>8} {'mock/PX4':>9}"
+             f" {'PX4 Follow-Me':>13}", "-" * 87]
+    baseline = {"setpoint_jerk_rms_m_s3": PX4_FOLLOW_ME_10HZ.get("jerk_rms_m_s3"),
+                "setpoint_jerk_peak_m_s3": PX4_FOLLOW_ME_10HZ.get("jerk_peak_m_s3")}
+    for key, label, unit in FOLLOW_FIGURES:
+        p, m = float(px4.get(key, math.nan)), float(mock.get(key, math.nan))
+        ref = baseline.get(key, PX4_FOLLOW_ME_10HZ.get(key))
+        lines.append(f"{label:<40} {unit:>4} {_fmt(p):>8} {_fmt(m):>8} {_fmt(ratio(m, p)):>9} "
+                     f"{_fmt(float(ref)) if ref is not None else '':>13}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--mock-instance", type=int, default=86, help="mock instance, 80-89 (default 86)")
@@ -205,6 +278,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--loss-action", type=int, default=None, help="COM_OBL_RC_ACT to set (default: PX4's own, 0)")
     parser.add_argument("--sequential", action="store_true", help="fly PX4 and then the mock, not both at once")
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the figures and ratios here")
+    parser.add_argument("--follow", action="store_true",
+                        help="also fly buddydrone follow through PX4 Follow-Me's walk on both, one after the other "
+                             "(about 4 more minutes), and print its figures side by side")
     args = parser.parse_args(argv)
     scenario = offboard_flight(args.settle_band, args.loss_action)
     started = time.monotonic()
@@ -217,8 +293,14 @@ def main(argv: list[str] | None = None) -> int:
           f"{'sequential' if args.sequential else 'concurrent'}, {time.monotonic() - started:.0f} s wall; "
           f"times in each autopilot's own clock")
     print(table(px4, mock))
+    doc = report(px4, mock, args.settle_band)
+    if args.follow:
+        follow = {"mock": follow_on("mock", args.mock_instance, 14690), "px4": follow_on("px4", args.px4_instance, 14699)}
+        print(follow_table(follow["px4"], follow["mock"]))
+        doc["follow"] = {name: {k: _json_number(float(f.get(k, math.nan))) for k, _, _ in FOLLOW_FIGURES}
+                         for name, f in follow.items()}
     if args.json is not None:
-        args.json.write_text(json.dumps(report(px4, mock, args.settle_band), indent=2))
+        args.json.write_text(json.dumps(doc, indent=2))
         print(f"figures -> {args.json}")
     return 0
 
