@@ -1,4 +1,4 @@
-"""Fixtures for flightstack tests: the mock autopilot, a pymavlink GCS and a wire sniffer.
+"""Fixtures for flightstack tests: the mock autopilot, a pymavlink GCS (``sitl.ground_station``) and a wire sniffer.
 
 The mock autopilot (``sitl``) speaks real MAVLink over real UDP; flightstack
 talks to it through unmodified MAVSDK.  Instances 20-39 keep clear of the
@@ -16,10 +16,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import pytest
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl import MockAutopilot, SitlConfig
+from sitl.ground_station import GroundStation
 
 _instances = itertools.cycle(range(20, 40))
 
@@ -106,36 +106,6 @@ class WireSniffer:
         self.sock.close()
 
 
-class GroundStation:
-    """A pymavlink GCS on the mock's GCS link (UDP 18570+i), like QGroundControl."""
-
-    def __init__(self, instance: int) -> None:
-        self.target_system = instance + 1
-        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{18570 + instance}", source_system=255,
-                                               source_component=190)
-        self.conn.mav.heartbeat_send(6, 8, 0, 0, 4)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID: the mock now answers us
-
-    def set_mode(self, main: int, sub: int = 0, armed: bool = True, wait_s: float = 3.0) -> list[int]:
-        """DO_SET_MODE as QGC sends it; returns the COMMAND_ACK results (PX4 sends two)."""
-        base = 1 | (128 if armed else 0)
-        while self.conn.recv_match(blocking=False) is not None:
-            pass  # drop the telemetry backlog so the ACKs are not buried
-        self.conn.mav.command_long_send(self.target_system, 1, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                        base, main, sub, 0, 0, 0, 0)
-        results = []
-        deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline:
-            msg = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=max(0.01, deadline - time.monotonic()))
-            if msg is not None and msg.command == mavutil.mavlink.MAV_CMD_DO_SET_MODE:
-                results.append(msg.result)
-                if len(results) == 2:
-                    break
-        return results
-
-    def close(self) -> None:
-        self.conn.close()
-
-
 @pytest.fixture
 def sitl() -> Iterator:
     """Factory: ``ap, instance = sitl(speedup=5.0)``; every mock is stopped afterwards."""
@@ -173,7 +143,8 @@ def gcs_factory() -> Iterator:
     made: list[GroundStation] = []
 
     def make(instance: int) -> GroundStation:
-        g = GroundStation(instance)
+        """QGC-like (system 245, HEARTBEAT at 1 Hz) on the mock's GCS link, UDP 18570 + instance."""
+        g = GroundStation(18570 + instance, instance + 1).start()
         made.append(g)
         return g
 
