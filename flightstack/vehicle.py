@@ -212,7 +212,12 @@ class Vehicle:
             raise CommandRejected("disarm acknowledged but the vehicle is still armed", status_texts=self._texts_after(since))
 
     async def takeoff(self, altitude_m: float = 2.5, *, wait: bool = True, timeout_s: float = 60.0) -> VehicleState:
-        """Take off to ``altitude_m`` above home (PX4 parameter MIS_TAKEOFF_ALT) and, by default, wait for it."""
+        """Take off to ``altitude_m`` (PX4 parameter MIS_TAKEOFF_ALT) and, by default, wait for it.
+
+        The wait reads the height above the take-off ground (:attr:`VehicleState.height_m`), not the
+        relative altitude: that is GPS altitude minus home's, and on real PX4 it read 2.7 m while the
+        vehicle was 0.77 m up, so ``takeoff(3.0)`` returned during the climb.
+        """
         if not (isinstance(altitude_m, (int, float)) and math.isfinite(altitude_m) and 0.5 <= altitude_m <= 100.0):
             raise CommandRejected(f"takeoff altitude must be within [0.5, 100] m, got {altitude_m!r}")
         if not self.state().armed:
@@ -224,9 +229,13 @@ class Vehicle:
         )
         if not wait:
             return state
-        reached = await self._cache.wait_for(
-            lambda s: s.global_position.relative_altitude_m >= altitude_m - max(0.3, 0.1 * altitude_m) or not s.armed,
-            timeout_s)
+        target_m = altitude_m - max(0.3, 0.1 * altitude_m)
+
+        def climbed(s: VehicleState) -> bool:
+            height = s.height_m if math.isfinite(s.height_m) else s.global_position.relative_altitude_m
+            return height >= target_m or not s.armed
+
+        reached = await self._cache.wait_for(climbed, timeout_s)
         if reached is None or not reached.armed:
             raise CommandRejected(f"takeoff did not reach {altitude_m:g} m within {timeout_s:g} s",
                                   status_texts=self.status_texts()[-5:])

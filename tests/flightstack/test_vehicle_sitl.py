@@ -42,7 +42,7 @@ async def test_connect_health_arm_takeoff_land_with_a_coherent_state(sitl):
         await vehicle.arm()
         assert ap.snapshot().armed
         flying = await vehicle.takeoff(3.0)
-        assert flying.global_position.relative_altitude_m > 2.6
+        assert flying.height_m > 2.6  # above the take-off ground (the mock's home is 0.3 m up, as PX4's is)
         truth = ap.snapshot()
         assert -truth.position_ned_m[2] == pytest.approx(-flying.position_ned_m[2], abs=0.8)  # estimate vs truth
         assert vehicle.state().landed_state in (LandedState.IN_AIR, LandedState.TAKING_OFF)

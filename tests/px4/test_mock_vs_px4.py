@@ -44,9 +44,10 @@ TOLERANCES: dict[str, float] = {
     "NAV_TAKEOFF -> LOITER": 1.0,
     "height at hand-over to LOITER m": 0.5,  # EKF z wander ±0.3 m plus the climb rate (0.9 m/s) x 0.2 s
     "peak height m": 0.4,  # the takeoff overshoot is ~0.25 m on PX4; EKF wander
-    # touchdown, then PX4's land detector (3.6 s after touchdown in the traces): from 2.5 m PX4 took 7.0, 7.3
-    # and 11.8 s in three runs here, 9.2 s in the traces, the widest scatter of all; the mock takes 9.6 s
-    "NAV_LAND -> Landing detected": 3.0,
+    # touchdown, then PX4's land detector (3.6 s after touchdown in the traces): from 2.5 m PX4 took 7.0, 7.3,
+    # 11.8 and (in a CI run) 6.2 s here, 9.2 s in the traces, the widest scatter of all (5.6 s); the mock takes
+    # 9.3 s, near the middle, so the tolerance is half PX4's own spread and a margin: 3.5 s
+    "NAV_LAND -> Landing detected": 3.5,
     "Landing detected -> Disarmed by landing": 0.5,  # COM_DISARM_LAND 2 s after the land detector's verdict
     # (c) flags, a parameter echo, and 4 s of offboard flight towards a point 3 m north
     "COM_OBL_RC_ACT echoed": 0.0,
