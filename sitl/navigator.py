@@ -140,11 +140,10 @@ class Navigator:
             # Takeoff::set_takeoff_position (on_activation) says it; the navigator runs no mode while disarmed
             # (navigator_main.cpp: "Do not execute any state machine while we are disarmed"), so an armed
             # vehicle hears it and a disarmed NAV_TAKEOFF is silent.
-            if not (math.isfinite(self.requested_takeoff_alt_m) and self.requested_takeoff_alt_m > 0):
-                status.announce(SEVERITY_INFO, f"Using default takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.1f} m")
             if math.isfinite(self.requested_takeoff_alt_m) and self.requested_takeoff_alt_m > 0:
                 self._start_takeoff(status, position, self.requested_takeoff_alt_m)
             else:
+                status.announce(SEVERITY_INFO, f"Using default takeoff altitude: {self.params['MIS_TAKEOFF_ALT']:.1f} m")
                 # Takeoff::set_takeoff_position: default target = the current altitude (get_takeoff_base_altitude,
                 # the global altitude) + MIS_TAKEOFF_ALT, not home + MIS_TAKEOFF_ALT (home is 0.2-0.5 m off).
                 home_z = status.home.local_ned_m[2] if status.home else 0.0

@@ -41,7 +41,10 @@ async def test_connect_health_origin_and_parameters_on_real_px4(px4):
         with pytest.raises(ParameterError):
             await vehicle.params.get_float("NOT_A_PARAM")
         assert gcs.custom_mode() is not None  # the ground station sees the same vehicle
-        assert state.ground_source == "take-off ground" and abs(state.ground_down_m - state.home.position_ned_m[2]) < 1.0
+        # the take-off ground is taken from the positions PX4 sends while it reports ON_GROUND (EXTENDED_SYS_STATE,
+        # 5 Hz), which may come just after the health checks pass
+        grounded = await vehicle.wait_for(lambda s: s.ground_source == "take-off ground", 3.0)
+        assert grounded is not None and abs(grounded.ground_down_m - grounded.home.position_ned_m[2]) < 1.0
     finally:
         await vehicle.close()
 

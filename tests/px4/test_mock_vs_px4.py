@@ -68,7 +68,9 @@ TOLERANCES: dict[str, float] = {
     # (e) 8 m north from the ground; PX4 gets within 1 m ~7 s after the reposition
     "reposition -> within 1 m of the goal": 1.5,
     "distance to the goal at the end m": 0.7,
-    "altitude error at the end m": 0.6,
+    # PX4's estimate wanders ±0.2-0.4 m in z while hovering (px4-facts 12) and it may still close the last
+    # 0.3 m of the climb: -0.62 m in one CI run against the mock's 0.1
+    "altitude error at the end m": 0.8,
 }
 
 # STATUSTEXTs PX4 says in some runs and not in others, so neither presence nor absence is a divergence:
