@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import subprocess
@@ -23,9 +24,10 @@ END = (57.14786, -2.10072)  # ~95 m east along the same street
 
 async def _wait(agen, predicate, timeout_s: float):
     async def inner():
-        async for value in agen:
-            if predicate(value):
-                return value
+        async with contextlib.aclosing(agen) as values:  # the subscription ends here, not at garbage collection
+            async for value in values:
+                if predicate(value):
+                    return value
     return await asyncio.wait_for(inner(), timeout_s)
 
 
@@ -44,21 +46,25 @@ async def test_qgc_plan_from_the_route_planner_flies_on_the_mock(tmp_path):
 
     ap = MockAutopilot(SitlConfig(speedup=8.0, home=(START[0], START[1], 60.0), estimator_noise_m=0.0)).start()
     mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    plugins: list = []
     try:
         await mavsdk.add_any_connection("udpin://0.0.0.0:14540")
         system = await mavsdk.first_autopilot(timeout_s=10.0)
-        tel, mission = TelemetryAsync(system), MissionRawAsync(system)
+        tel, mission, action = TelemetryAsync(system), MissionRawAsync(system), ActionAsync(system)
+        plugins = [tel, mission, action]
         await _wait(tel.subscribe_health(), lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable, 30)
         imported = await mission.import_qgroundcontrol_mission(str(plan_path))
         assert len(imported.mission_items) == n_items
         await mission.upload_mission(imported.mission_items)
-        await ActionAsync(system).arm()
+        await action.arm()
         await mission.start_mission()
         await _wait(mission.subscribe_mission_progress(), lambda p: p.total == n_items and p.current >= n_items - 1, 180)
         await asyncio.sleep(0.5)
         finished = await mission.is_mission_finished()
         position = await tel.position()
     finally:
+        for plugin in plugins:  # plugins before the instance they live in
+            plugin.destroy()
         mavsdk.destroy()
         ap.stop()
     assert finished

@@ -5,6 +5,7 @@ a ground station connected; every waypoint is passed within 3 m."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import subprocess
@@ -39,35 +40,46 @@ async def test_qgc_plan_from_the_route_planner_is_flown_by_real_px4(px4_factory,
     sim, gcs = px4_factory(home=(START[0], START[1], 60.0))
     mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     closest = [math.inf] * len(waypoints)
+    plugins: list = []
+    watcher: asyncio.Task | None = None
     try:
         await mavsdk.add_any_connection(sim.ports.api_url)
         system = await mavsdk.first_autopilot(timeout_s=15.0)
-        tel, mission = TelemetryAsync(system), MissionRawAsync(system)
-        async for health in tel.subscribe_health():
-            if health.is_global_position_ok and health.is_home_position_ok and health.is_armable:
-                break
+        tel, mission, action = TelemetryAsync(system), MissionRawAsync(system), ActionAsync(system)
+        plugins = [tel, mission, action]
+        async with contextlib.aclosing(tel.subscribe_health()) as healths:
+            async for health in healths:
+                if health.is_global_position_ok and health.is_home_position_ok and health.is_armable:
+                    break
         imported = await mission.import_qgroundcontrol_mission(str(plan_path))
         await mission.upload_mission(imported.mission_items)
-        await ActionAsync(system).arm()
+        await action.arm()
         await mission.start_mission()
 
         async def watch() -> None:
-            async for pos in tel.subscribe_position():
-                for k, (lat, lon) in enumerate(waypoints):
-                    closest[k] = min(closest[k], _metres(pos.latitude_deg, pos.longitude_deg, lat, lon))
+            async with contextlib.aclosing(tel.subscribe_position()) as positions:
+                async for pos in positions:
+                    for k, (lat, lon) in enumerate(waypoints):
+                        closest[k] = min(closest[k], _metres(pos.latitude_deg, pos.longitude_deg, lat, lon))
 
         watcher = asyncio.create_task(watch())
         total = len(imported.mission_items)
-        try:
-            async def finished() -> None:
-                async for progress in mission.subscribe_mission_progress():
+
+        async def finished() -> None:
+            async with contextlib.aclosing(mission.subscribe_mission_progress()) as progresses:
+                async for progress in progresses:
                     if progress.total == total and progress.current >= total:
                         return
-            await asyncio.wait_for(finished(), 180.0)
-        finally:
-            watcher.cancel()
-        await ActionAsync(system).return_to_launch()
+        await asyncio.wait_for(finished(), 180.0)
+        await action.return_to_launch()
     finally:
+        # Every subscription ends and every plugin goes before the MAVSDK instance: a callback
+        # still live in MAVSDK's thread while mavsdk_destroy runs aborted the process in CI.
+        if watcher is not None:
+            watcher.cancel()
+            await asyncio.gather(watcher, return_exceptions=True)
+        for plugin in plugins:
+            plugin.destroy()
         mavsdk.destroy()
     print("closest approach to each waypoint (m):", [round(c, 2) for c in closest])
     assert all(c < 3.0 for c in closest), closest
