@@ -10,6 +10,7 @@ current item), and progress is an async iterator.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import AsyncIterator, Sequence
@@ -128,16 +129,18 @@ class Missions:
         item's seq with ``is_mission_finished`` True; either ends the stream.
         """
         last = None
-        async for p in self._raw.subscribe_mission_progress():
-            current, total = int(p.current), int(p.total)
-            finished = total > 0 and (current >= total or (
-                current == total - 1 and bool(await self._raw.is_mission_finished())))
-            item = MissionProgress(current, total, finished)
-            if item != last:
-                last = item
-                yield item
-            if finished:
-                return
+        # aclosing: MAVSDK's subscription ends when we stop, not when the generator is collected
+        async with contextlib.aclosing(self._raw.subscribe_mission_progress()) as updates:
+            async for p in updates:
+                current, total = int(p.current), int(p.total)
+                finished = total > 0 and (current >= total or (
+                    current == total - 1 and bool(await self._raw.is_mission_finished())))
+                item = MissionProgress(current, total, finished)
+                if item != last:
+                    last = item
+                    yield item
+                if finished:
+                    return
 
 
 def _now() -> float:
