@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from controllers.evaluation import (
+from sitl.evaluation import (
     PX4_FOLLOW_ME_1HZ,
     PX4_FOLLOW_ME_10HZ,
     PX4_FOLLOW_ME_NOISY,

@@ -31,15 +31,15 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from controllers import follow_cli
-from controllers.evaluation import (
+from mission.cli import follow as follow_cli
+from sitl.evaluation import (
     PX4_FOLLOW_ME_1HZ,
     PX4_FOLLOW_ME_10HZ,
     follow_metrics,
     log_from_truth,
     plot_runs,
 )
-from controllers.follow_target import FollowTargetReceiver
+from flightstack.follow_target import FollowTargetReceiver
 from controllers.follower import FollowerConfig
 from flightstack.mavsdk_logs import route_mavsdk_logs
 from mission.geodesy import LocalFrame

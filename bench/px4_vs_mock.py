@@ -43,7 +43,7 @@ from sitl.differential import (
     run_scenario,
     take_off_to_hold,
 )
-from sitl.px4_modes import FlightMode
+from flightstack.px4_modes import Px4Mode
 
 STEP_M = 5.0
 VELOCITY_M_S = 2.0
@@ -81,8 +81,8 @@ def offboard_flight(settle_band_m: float, loss_action: int | None):
         hover = f.client.position()[1:4]
         f.client.stream(MASK_POSITION_YAW, tuple(hover))
         f.wait(0.5)
-        f.set_mode("OFFBOARD", FlightMode.OFFBOARD)
-        if not f.wait_mode(FlightMode.OFFBOARD, 3.0):
+        f.set_mode("OFFBOARD", Px4Mode.OFFBOARD)
+        if not f.wait_mode(Px4Mode.OFFBOARD, 3.0):
             raise RuntimeError(f"{f.outcome.autopilot}: OFFBOARD refused: {f.outcome.acks['OFFBOARD']}")
         f.wait(2.0)
         start = f.client.position()[1:4]
@@ -93,13 +93,13 @@ def offboard_flight(settle_band_m: float, loss_action: int | None):
         velocity_s = f.mark("velocity")
         f.wait(VELOCITY_S)
         last_s = f.client.stop_stream()
-        f.client.wait_for(lambda: f.client.custom_mode() != FlightMode.OFFBOARD.custom_mode, 5.0)
+        f.client.wait_for(lambda: f.client.custom_mode() != Px4Mode.OFFBOARD.custom_mode, 5.0)
         f.wait(1.0)
         track = f.client.track(step_s - 1.0)
         f.outcome.figures.update(step_figures(track, step_s, start[0], settle_band_m))
         f.outcome.figures.update(velocity_figures(track, velocity_s))
         f.outcome.figures["failsafe_text_delay_s"] = _delay(last_s, f.text_time("Failsafe activated", last_s))
-        f.outcome.figures["failsafe_mode_delay_s"] = _delay(last_s, _mode_left(f, FlightMode.OFFBOARD, last_s))
+        f.outcome.figures["failsafe_mode_delay_s"] = _delay(last_s, _mode_left(f, Px4Mode.OFFBOARD, last_s))
         f.outcome.figures["realtime_factor"] = (f.client.boot_s - boot0) / (time.monotonic() - wall0)
         f.outcome.figures["failsafe_mode"] = f.client.custom_mode() or math.nan
 
@@ -145,7 +145,7 @@ def _first_at_least(t: np.ndarray, values: np.ndarray, level: float) -> float:
     return float(t[hits[0]]) if len(hits) else math.nan
 
 
-def _mode_left(f: Flight, mode: FlightMode, since_s: float) -> float | None:
+def _mode_left(f: Flight, mode: Px4Mode, since_s: float) -> float | None:
     """The autopilot's time of the first CURRENT_MODE (else HEARTBEAT) that is not ``mode`` after ``since_s``."""
     for kind in ("CURRENT_MODE", "HEARTBEAT"):
         for h in f.client.messages(kind, f.start_wall_s):
@@ -168,7 +168,7 @@ def table(px4: Outcome, mock: Outcome) -> str:
     for key, label, unit in FIGURES:
         p, m = px4.figures.get(key, math.nan), mock.figures.get(key, math.nan)
         lines.append(f"{label:<40} {unit:>4} {_fmt(p):>8} {_fmt(m):>8} {_fmt(ratio(m, p)):>9}")
-    modes = [FlightMode.from_custom_mode(int(o.figures.get("failsafe_mode", 0) or 0)) for o in (px4, mock)]
+    modes = [Px4Mode.from_custom_mode(int(o.figures.get("failsafe_mode", 0) or 0)) for o in (px4, mock)]
     lines.append(f"{'failsafe mode':<40} {'':>4} {_name(modes[0]):>8} {_name(modes[1]):>8}")
     return "\n".join(lines)
 
@@ -193,7 +193,7 @@ def _fmt(value: float) -> str:
     return "-" if not math.isfinite(value) else f"{value:.2f}"
 
 
-def _name(mode: FlightMode | None) -> str:
+def _name(mode: Px4Mode | None) -> str:
     return "-" if mode is None else mode.px4_name.removeprefix("AUTO.")
 
 
@@ -220,7 +220,7 @@ def follow_on(autopilot: str, instance: int, port: int) -> dict[str, float]:
     import io
     import tempfile
 
-    from controllers import follow_cli
+    from mission.cli import follow as follow_cli
     from mission.geodesy import LocalFrame
     from sitl import MockAutopilot, SitlConfig
     from sitl.ground_station import GroundStation
@@ -255,7 +255,7 @@ def follow_on(autopilot: str, instance: int, port: int) -> dict[str, float]:
 
 
 def follow_table(px4: dict, mock: dict) -> str:
-    from controllers.evaluation import PX4_FOLLOW_ME_10HZ
+    from sitl.evaluation import PX4_FOLLOW_ME_10HZ
 
     lines = [f"{'buddydrone follow, PX4 Follow-Me walk, 10 Hz':<40} {'unit':>4} {'PX4':>8} {'mock':>8} {'mock/PX4':>9}"
              f" {'PX4 Follow-Me':>13}", "-" * 87]

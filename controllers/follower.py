@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from controllers.drag_compensation import DragCompensation, DragCompensationConfig
 from controllers.geometry import Band, BandConfig, VipModel, derive_band
 from controllers.mpc import (

@@ -5,7 +5,7 @@ Why this module exists: the paper (section "Formulation for Local Planning")
 states the constraint as eq. 1, ``tan(f/2) = h'/d``, plus a straight line
 between (h'', d_max) and (h_max, d_min).  That is exact only for one camera
 pitch.  Here the band is *derived* from the pinhole projection of the shared
-:class:`~controllers.camera.CameraModel`, for any mount pitch, so the MPC
+:class:`~perception.camera.CameraModel`, for any mount pitch, so the MPC
 (``controllers.mpc``) can use it as linear constraints and the tests can check
 it by projecting 3-D points.
 
@@ -67,7 +67,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linprog
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 
 __all__ = [
     "PAPER_T_DETECT_S",

@@ -1,9 +1,4 @@
-"""``python -m mission ...`` runs the ``buddydrone`` command line (same as the console script).
-
-Why this file: ``python -m mission.cli`` runs cli.py as ``__main__``, a second
-copy of the module whose ``UserError`` is not the one subcommands raise; going
-through ``mission.cli.main`` keeps one copy.
-"""
+"""``python -m mission ...`` runs the ``buddydrone`` command line (same as the console script)."""
 
 import sys
 

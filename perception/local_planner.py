@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from perception.smoothing import DecisionSmoother
 from perception.tracking import ApproachRateEstimator
 from perception.types import Detection, Heading, Level, LocalDecision, Observation, ObstacleAssessment, RoadEdge

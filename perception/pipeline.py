@@ -6,7 +6,7 @@ Backends are chosen by name in ``PipelineConfig`` (the same names the
 =============  =======================================================================
 stage          names
 =============  =======================================================================
-detector       ``synthetic`` (ground truth of ``sitl.camera``), ``yolo-fastest``,
+detector       ``synthetic`` (a simulator's ground truth), ``yolo-fastest``,
                ``yolo-fastest-xl``, ``onnx:PATH`` (YOLOv8 layout), ``ultralytics:PATH``,
                ``none``
 vip            ``hazard-vest`` (HSV, no weights), ``synthetic``, ``detector`` (a
@@ -17,8 +17,9 @@ segmentation   ``synthetic``, ``onnx-seg:PATH`` (semantic, walkable classes), ``
 tracker        ``bytetrack``, ``none``
 =============  =======================================================================
 
-Synthetic backends need a ``sitl.camera.CameraFrame`` as input; the rest
-take any BGR image.  Per-stage wall times are returned with every result,
+Synthetic backends need a :class:`perception.types.SimulatedFrame` (the
+simulator's camera, ``sitl.camera``, makes them) as input; the rest take any
+BGR image.  Per-stage wall times are returned with every result,
 for the benchmark.
 """
 
@@ -30,12 +31,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from perception.depth.calibration import DepthCalibration, fit_depth_calibration
 from perception.depth.ground_plane import GroundPlaneDepth
 from perception.detectors.vest import HazardVestDetector
 from perception.local_planner import LocalPlanner, PlannerConfig
-from perception.types import Detection, LocalDecision, Observation
+from perception.types import Detection, LocalDecision, Observation, SimulatedFrame
 from perception.vip import vip_body_from_vest
 
 log = logging.getLogger(__name__)
@@ -70,9 +71,7 @@ def make_detector(name: str):
     if name == "none":
         return None
     if name == "synthetic":
-        from perception.synthetic import GroundTruthDetector
-
-        return GroundTruthDetector()
+        return _SimulatorTruthDetector()
     if name in ("yolo-fastest", "yolo-fastest-xl"):
         from perception.detectors.yolo_fastest import YoloFastestDetector
 
@@ -88,6 +87,15 @@ def make_detector(name: str):
     raise PipelineConfigError(
         f"unknown detector {name!r}; choose synthetic, yolo-fastest, yolo-fastest-xl, onnx:PATH, ultralytics:PATH or none"
     )
+
+
+class _SimulatorTruthDetector:
+    """The ``synthetic`` detector: a simulated frame's own ground-truth obstacles."""
+
+    name = "synthetic"
+
+    def detect_frame(self, frame: SimulatedFrame) -> list[Detection]:
+        return frame.ground_truth_obstacles()
 
 
 class PerceptionPipeline:
@@ -151,12 +159,12 @@ class PerceptionPipeline:
     # --- one frame --------------------------------------------------------------------
     def process(self, frame, drone_position_ned_m: np.ndarray | None = None, drone_yaw_rad: float | None = None,
                 time_s: float | None = None) -> PipelineResult:
-        """Run every stage on ``frame`` (a BGR image or a ``sitl.camera.CameraFrame``).
+        """Run every stage on ``frame`` (a BGR image or a :class:`SimulatedFrame`).
 
         For a plain image the pose defaults to the camera at 3.5 m over the
         origin looking north and time to frame_index / frame_rate.
         """
-        from_sim = hasattr(frame, "image_bgr") and hasattr(frame, "labels")
+        from_sim = isinstance(frame, SimulatedFrame)
         image = frame.image_bgr if from_sim else frame
         if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
             raise ValueError("expected an 8-bit BGR image (H, W, 3)")
@@ -211,7 +219,7 @@ class PerceptionPipeline:
             return []
         if self.config.detector == "synthetic":
             if sim_frame is None:
-                raise PipelineConfigError("the synthetic detector needs frames from sitl.camera; use --detector yolo-fastest-xl for images")
+                raise PipelineConfigError("the synthetic detector needs simulated frames; use --detector yolo-fastest-xl for images")
             return self.detector.detect_frame(sim_frame)
         return self.detector.detect(image)
 
@@ -220,10 +228,8 @@ class PerceptionPipeline:
             return None
         if self.config.vip == "synthetic":
             if sim_frame is None:
-                raise PipelineConfigError("the synthetic VIP detector needs frames from sitl.camera")
-            from perception.synthetic import GroundTruthDetector
-
-            return GroundTruthDetector().vip(sim_frame)
+                raise PipelineConfigError("the synthetic VIP detector needs simulated frames")
+            return sim_frame.ground_truth_vip()
         if self.config.vip == "detector":
             vips = [d for d in obstacles if d.kind == "vip"]
             return max(vips, key=lambda d: d.score) if vips else None
@@ -237,7 +243,7 @@ class PerceptionPipeline:
         height = float(-position[2])
         if name == "ground-truth":
             if sim_frame is None:
-                raise PipelineConfigError("ground-truth depth needs frames from sitl.camera; use --depth ground-plane or pydnet")
+                raise PipelineConfigError("ground-truth depth needs simulated frames; use --depth ground-plane or pydnet")
             return sim_frame.depth_m
         if self._ground.camera != cam:
             self._ground = GroundPlaneDepth(cam)
@@ -255,10 +261,8 @@ class PerceptionPipeline:
             return None
         if name == "synthetic":
             if sim_frame is None:
-                raise PipelineConfigError("synthetic segmentation needs frames from sitl.camera; use --segmentation none")
-            from perception.synthetic import walkable_mask
-
-            return walkable_mask(sim_frame, vip)
+                raise PipelineConfigError("synthetic segmentation needs simulated frames; use --segmentation none")
+            return sim_frame.ground_truth_walkable(vip)
         return self._segmenter.walkable_mask(image)
 
 

@@ -5,7 +5,7 @@ on (the paper uses Detectron2's panoptic "road"/"pavement" classes).  Any
 semantic model with an output of per-class scores (1, C, h, w) works: e.g.
 a Cityscapes model, whose class 1 is "sidewalk".  ``walkable_classes``
 names the class ids that count as walkable.  In simulation the synthetic
-camera's labels stand in (``perception.synthetic.walkable_mask``).
+camera's labels stand in (``sitl.ground_truth.walkable_mask``).
 """
 
 from __future__ import annotations

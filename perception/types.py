@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 
 BoxXYXY = tuple[float, float, float, float]
 
@@ -185,3 +186,34 @@ class LocalDecision:
             "partition_free_width_m": [round(v, 2) if np.isfinite(v) else None for v in self.partition_free_width_m],
             "reasons": list(self.reasons),
         }
+
+
+@runtime_checkable
+class SimulatedFrame(Protocol):
+    """A camera frame that carries its simulator's ground truth.
+
+    Why a protocol here: the pipeline's ``synthetic`` backends (a perfect detector,
+    ground-truth depth, the walkable-surface mask) read a simulator's truth in place
+    of Detectron2 and MiDaS, so the planner can be tested on exact inputs.  The
+    simulator (``sitl.camera.CameraFrame``) implements this; perception never
+    imports the simulator.
+    """
+
+    image_bgr: np.ndarray
+    depth_m: np.ndarray
+    camera: CameraModel
+    drone_position_ned_m: np.ndarray
+    drone_yaw_rad: float
+    time_s: float
+
+    def ground_truth_obstacles(self) -> list[Detection]:
+        """What a perfect COCO detector with instance masks would see (cars, people, barriers)."""
+        ...
+
+    def ground_truth_vip(self) -> Detection | None:
+        """The VIP's box and mask, or ``None`` when they are out of view."""
+        ...
+
+    def ground_truth_walkable(self, vip: Detection | None) -> np.ndarray:
+        """The surface the VIP walks on (the paper's "road" segment) as a boolean mask."""
+        ...

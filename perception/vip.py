@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from perception.local_planner import pixel_rays_world
 from perception.types import Detection
 

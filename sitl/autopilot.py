@@ -37,13 +37,9 @@ from sitl.mavlink_link import MavlinkLink
 from sitl.mission_protocol import MissionProtocol
 from sitl.navigator import Navigator, Phase
 from sitl.position_control import TrajectorySetpoint
-from sitl.px4_modes import FlightMode
-from sitl.px4_params import (
-    MAV_PARAM_TYPE_INT32,
-    ParameterStore,
-    decode_param_value,
-    encode_param_value,
-)
+from flightstack.px4_modes import Px4Mode
+from flightstack.param_encoding import MAV_PARAM_TYPE_INT32, decode_param_value, encode_param_value
+from sitl.px4_params import ParameterStore
 from sitl.setpoint_receiver import Dropped
 from sitl.simulated_vehicle import SimulatedVehicle
 from sitl.status import (
@@ -129,8 +125,8 @@ class AutopilotSnapshot:
 
     time_s: float
     armed: bool
-    mode: FlightMode
-    user_mode: FlightMode
+    mode: Px4Mode
+    user_mode: Px4Mode
     landed_state: int
     failsafe: bool
     position_ned_m: np.ndarray
@@ -355,7 +351,7 @@ class MockAutopilot:
         setpoint = self._current_setpoint()
         self._last_setpoint = setpoint
         if st.armed:
-            if st.nav_mode == FlightMode.OFFBOARD and self._offboard_attitude is not None:
+            if st.nav_mode == Px4Mode.OFFBOARD and self._offboard_attitude is not None:
                 self.vehicle.attitude_step(dt, *self._attitude_command_step(dt))
             elif self.navigator.phase == Phase.SPOOLUP or (st.landed_state == LANDED_ON_GROUND and truth.on_ground and not self._climb_commanded(setpoint)):
                 self.vehicle.controller.reset()  # PX4 holds the integrators at zero while landed
@@ -400,7 +396,7 @@ class MockAutopilot:
     def _detect_liftoff(self, on_ground: bool) -> None:
         st = self.status
         if st.armed and st.landed_state == LANDED_ON_GROUND and not on_ground and -self.vehicle.state.position_ned_m[2] > 0.3:
-            st.landed_state = LANDED_TAKEOFF if st.nav_mode == FlightMode.TAKEOFF else LANDED_IN_AIR
+            st.landed_state = LANDED_TAKEOFF if st.nav_mode == Px4Mode.TAKEOFF else LANDED_IN_AIR
             if not (math.isfinite(st.takeoff_started_s) and st.takeoff_started_s >= st.arm_time_s):
                 st.takeoff_started_s = st.time_s
 
@@ -412,11 +408,11 @@ class MockAutopilot:
         st = self.status
         pos, vel = self._est_pos, self._est_vel
         if mode.is_auto:
-            if mode == FlightMode.LOITER and self.navigator.phase == Phase.GOTO and st.in_air:
+            if mode == Px4Mode.LOITER and self.navigator.phase == Phase.GOTO and st.in_air:
                 return  # a reposition in progress keeps flying
-            if st.armed or mode == FlightMode.LOITER:
+            if st.armed or mode == Px4Mode.LOITER:
                 self.navigator.activate(mode, st, pos, vel, self.vehicle.state.yaw_rad)
-        elif mode == FlightMode.OFFBOARD:
+        elif mode == Px4Mode.OFFBOARD:
             self.navigator.phase = Phase.IDLE
 
     def _current_setpoint(self) -> TrajectorySetpoint:
@@ -424,7 +420,7 @@ class MockAutopilot:
         pos, vel, yaw = self._est_pos, self._est_vel, self.vehicle.state.yaw_rad
         if not st.armed:
             return TrajectorySetpoint(position_ned_m=pos.copy(), yaw_rad=yaw)
-        if st.nav_mode == FlightMode.OFFBOARD:
+        if st.nav_mode == Px4Mode.OFFBOARD:
             sp = self._offboard_sp
             if sp is None:
                 return TrajectorySetpoint(position_ned_m=pos.copy(), yaw_rad=yaw)
@@ -433,8 +429,8 @@ class MockAutopilot:
             if st.landed_state == LANDED_ON_GROUND and self.navigator.phase not in (Phase.SPOOLUP,):
                 # Armed on the ground in TAKEOFF or MISSION (mode chosen before arming): start flying it,
                 # but never restart a mission that has finished (it ends landed, then disarms).
-                restart_ok = st.nav_mode == FlightMode.TAKEOFF or not self.navigator.progress.finished
-                if st.nav_mode in (FlightMode.TAKEOFF, FlightMode.MISSION) and self.navigator.phase == Phase.IDLE and restart_ok:
+                restart_ok = st.nav_mode == Px4Mode.TAKEOFF or not self.navigator.progress.finished
+                if st.nav_mode in (Px4Mode.TAKEOFF, Px4Mode.MISSION) and self.navigator.phase == Phase.IDLE and restart_ok:
                     self.navigator.activate(st.nav_mode, st, pos, vel, yaw)
                 if self.navigator.phase not in (Phase.SPOOLUP, Phase.CLIMB):
                     # On the ground, idle: push down gently so the vehicle stays put.
@@ -452,11 +448,11 @@ class MockAutopilot:
         st = self.status
         events, self.navigator.events = self.navigator.events, []
         for ev in events:
-            if ev == "takeoff_done" and st.nav_mode == FlightMode.TAKEOFF:
+            if ev == "takeoff_done" and st.nav_mode == Px4Mode.TAKEOFF:
                 # PX4 hands over to Hold (AUTO.LOITER) while still climbing.
-                st.set_nav_mode(FlightMode.LOITER)
-                if st.user_mode in (FlightMode.TAKEOFF,):
-                    st.set_user_mode(FlightMode.LOITER)
+                st.set_nav_mode(Px4Mode.LOITER)
+                if st.user_mode in (Px4Mode.TAKEOFF,):
+                    st.set_user_mode(Px4Mode.LOITER)
             elif ev.startswith("reached:"):
                 seq = int(ev.split(":")[1])
                 self._broadcast(lambda mav, seq=seq: mav.mission_item_reached_encode(seq))
@@ -465,17 +461,17 @@ class MockAutopilot:
                 self._broadcast(lambda mav: self._mission_current_msg(mav))
             elif ev == "mission_finished":
                 self._broadcast(lambda mav: self._mission_current_msg(mav))
-                if st.in_air and st.nav_mode == FlightMode.MISSION and "rtl_requested" not in events:
+                if st.in_air and st.nav_mode == Px4Mode.MISSION and "rtl_requested" not in events:
                     # PX4 (v1.17 SITL, measured): "Mission finished, loitering", then the mode is AUTO.LOITER
                     # (the navigator reports the mission mode completed; commander takes Hold).
-                    st.set_nav_mode(FlightMode.LOITER)
-                    st.set_user_mode(FlightMode.LOITER)
-                    self.navigator.activate(FlightMode.LOITER, st, self._est_pos, self._est_vel, self.vehicle.state.yaw_rad)
+                    st.set_nav_mode(Px4Mode.LOITER)
+                    st.set_user_mode(Px4Mode.LOITER)
+                    self.navigator.activate(Px4Mode.LOITER, st, self._est_pos, self._est_vel, self.vehicle.state.yaw_rad)
             elif ev == "rtl_requested":
-                st.set_user_mode(FlightMode.LOITER)
-                st.set_nav_mode(FlightMode.RTL)
+                st.set_user_mode(Px4Mode.LOITER)
+                st.set_nav_mode(Px4Mode.RTL)
                 st.announce(SEVERITY_INFO, "Returning to launch")
-                self.navigator.activate(FlightMode.RTL, st, self._est_pos, self._est_vel, self.vehicle.state.yaw_rad)
+                self.navigator.activate(Px4Mode.RTL, st, self._est_pos, self._est_vel, self.vehicle.state.yaw_rad)
         self._resend_reached()
         if st.landed_state == LANDED_ON_GROUND and self.navigator.is_landing:
             self.navigator.on_landed()
@@ -631,16 +627,16 @@ class MockAutopilot:
         items = self.navigator.mission
         prog = self.navigator.progress
         if not items:
-            return messages.mission_current(mav, 0, 65535, 1, self.status.nav_mode == FlightMode.MISSION)
+            return messages.mission_current(mav, 0, 65535, 1, self.status.nav_mode == Px4Mode.MISSION)
         if prog.finished:
             state = 5
-        elif self.status.nav_mode == FlightMode.MISSION and prog.started:
+        elif self.status.nav_mode == Px4Mode.MISSION and prog.started:
             state = 3
         elif prog.started:
             state = 4
         else:
             state = 2
-        return messages.mission_current(mav, prog.current_seq, len(items), state, self.status.nav_mode == FlightMode.MISSION)
+        return messages.mission_current(mav, prog.current_seq, len(items), state, self.status.nav_mode == Px4Mode.MISSION)
 
     # --- mission storage (callbacks of MissionProtocol) -------------------------------------
     def _mission_items(self, mission_type: int) -> list:
@@ -654,7 +650,7 @@ class MockAutopilot:
 
     def _store_mission(self, mission_type: int, items: list) -> None:
         if mission_type == 0:
-            if self.status.nav_mode == FlightMode.MISSION and self.status.armed and items != self.navigator.mission:
+            if self.status.nav_mode == Px4Mode.MISSION and self.status.armed and items != self.navigator.mission:
                 log.info("mission replaced while flying it")
             self.navigator.set_mission(items)
             self.commander.mission_valid = bool(items)
@@ -694,7 +690,7 @@ class MockAutopilot:
             if msg.tc1 == 0:
                 ep.link.send(ep.link.mav.timesync_encode(self._time_us() * 1000, msg.ts1))
         elif kind == "SET_MODE":
-            mode = FlightMode.from_custom_mode(int(msg.custom_mode))
+            mode = Px4Mode.from_custom_mode(int(msg.custom_mode))
             if mode is not None:
                 self.commander.set_mode(mode)
         elif kind == "MISSION_SET_CURRENT":
@@ -746,24 +742,24 @@ class MockAutopilot:
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             # PX4: mavlink receiver ACKs first, commander sends its real verdict second.
             self._ack(ep, msg, ACCEPTED)
-            mode = FlightMode.from_main_sub(int(p[1]) if math.isfinite(p[1]) else -1, int(p[2]) if math.isfinite(p[2]) else 0)
+            mode = Px4Mode.from_main_sub(int(p[1]) if math.isfinite(p[1]) else -1, int(p[2]) if math.isfinite(p[2]) else 0)
             self._ack(ep, msg, DENIED if mode is None else self.commander.set_mode(mode))
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             self._ack(ep, msg, self._takeoff(p))
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
             # Commander::handle_command, VEHICLE_CMD_NAV_LAND: "Landing at current position" once the
             # transition to AUTO_LAND is taken, "Landing denied! Please land manually" if not.
-            result = self.commander.set_mode(FlightMode.LAND, intended=False)
+            result = self.commander.set_mode(Px4Mode.LAND, intended=False)
             if result == ACCEPTED:
                 self.status.announce(SEVERITY_INFO, "Landing at current position")
             self._ack(ep, msg, result)
         elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self._ack(ep, msg, self.commander.set_mode(FlightMode.RTL, intended=False))
+            self._ack(ep, msg, self.commander.set_mode(Px4Mode.RTL, intended=False))
         elif cmd == mavlink.MAV_CMD_MISSION_START:
             first = int(p[0]) if math.isfinite(p[0]) else 0
             if self.navigator.mission and first > 0:
                 self.navigator.set_current(first)
-            self._ack(ep, msg, self.commander.set_mode(FlightMode.MISSION))
+            self._ack(ep, msg, self.commander.set_mode(Px4Mode.MISSION))
         elif cmd == mavlink.MAV_CMD_DO_REPOSITION:
             self._ack(ep, msg, self._reposition(p, msg.frame if is_int else 0))
         elif cmd == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
@@ -827,7 +823,7 @@ class MockAutopilot:
 
     def _takeoff(self, p: list[float]) -> int:
         st = self.status
-        if st.in_air and st.nav_mode != FlightMode.TAKEOFF:
+        if st.in_air and st.nav_mode != Px4Mode.TAKEOFF:
             st.announce(SEVERITY_CRITICAL, "Takeoff denied! Already in air")
             return TEMPORARILY_REJECTED
         home_alt = st.home.altitude_amsl_m if st.home else self.config.home[2]
@@ -839,7 +835,7 @@ class MockAutopilot:
             self.navigator.requested_takeoff_alt_m = altitude
         else:
             self.navigator.requested_takeoff_alt_m = math.nan  # "Using default takeoff altitude" when it flies
-        return self.commander.set_mode(FlightMode.TAKEOFF, intended=False)
+        return self.commander.set_mode(Px4Mode.TAKEOFF, intended=False)
 
     def _reposition(self, p: list[float], frame: int) -> int:
         """DO_REPOSITION as PX4 splits it between commander and navigator.
@@ -858,14 +854,14 @@ class MockAutopilot:
             return DENIED
         flags = int(p[1]) if math.isfinite(p[1]) else 0
         if flags == mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
-            verdict = self.commander.set_mode(FlightMode.LOITER)
+            verdict = self.commander.set_mode(Px4Mode.LOITER)
             self._apply_activation()
         else:
             verdict = UNSUPPORTED
-        if st.armed and st.nav_mode == FlightMode.LOITER:
+        if st.armed and st.nav_mode == Px4Mode.LOITER:
             yaw = p[3] if math.isfinite(p[3]) else math.nan  # PX4 takes param4 in radians (MAVSDK sends radians)
             speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None
-            self.navigator.activate(FlightMode.LOITER, st, self._est_pos, self._est_vel, self.vehicle.state.yaw_rad)
+            self.navigator.activate(Px4Mode.LOITER, st, self._est_pos, self._est_vel, self.vehicle.state.yaw_rad)
             self.navigator.go_to(st, target, yaw, speed)
         return verdict
 

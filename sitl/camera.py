@@ -3,7 +3,7 @@
 Why ray casting with numpy: every shape in the world has a closed-form
 intersection, so one frame is a handful of vectorised array operations per
 primitive, restricted to the primitive's screen-space rectangle (its
-bounding box projected with the shared ``controllers.camera.CameraModel``).
+bounding box projected with the shared ``perception.camera.CameraModel``).
 That keeps a 640x480 frame well inside the closed loop's 30 fps budget on a
 laptop CPU, and the depth map and masks come out exact, like a simulator's
 depth and segmentation cameras.
@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
+from perception.types import Detection
 from sitl.world import (
     Box,
     Cylinder,
@@ -91,6 +92,22 @@ class CameraFrame:
     objects: list[SceneObject]
     rects: dict[int, tuple[int, int, int, int]] = field(default_factory=dict)
     vip_instance: int = 0
+
+    # --- perception.types.SimulatedFrame: the ground truth the synthetic backends read ---
+    def ground_truth_obstacles(self) -> list[Detection]:
+        from sitl.ground_truth import GroundTruthDetector
+
+        return GroundTruthDetector().detect_frame(self)
+
+    def ground_truth_vip(self) -> Detection | None:
+        from sitl.ground_truth import GroundTruthDetector
+
+        return GroundTruthDetector().vip(self)
+
+    def ground_truth_walkable(self, vip: Detection | None) -> np.ndarray:
+        from sitl.ground_truth import walkable_mask
+
+        return walkable_mask(self, vip)
 
     def mask(self, *labels: Label) -> np.ndarray:
         """Boolean mask of the pixels whose semantic label is one of ``labels``."""

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sitl.px4_modes import FlightMode
+from flightstack.px4_modes import Px4Mode
 from sitl.px4_params import ParameterStore
 from sitl.status import (
     LANDED_IN_AIR,
@@ -43,22 +43,22 @@ FAILED = 4
 IN_PROGRESS = 5
 
 # Modes that need a pilot's sticks; the mock has no RC or MANUAL_CONTROL source.
-MANUAL_MODES = {FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCTL, FlightMode.STABILIZED, FlightMode.ACRO}
+MANUAL_MODES = {Px4Mode.MANUAL, Px4Mode.ALTCTL, Px4Mode.POSCTL, Px4Mode.STABILIZED, Px4Mode.ACRO}
 
 _PX4_MODE_WORDS = {
-    FlightMode.OFFBOARD: "Offboard",
-    FlightMode.MISSION: "Mission",
-    FlightMode.RTL: "Return",
-    FlightMode.LAND: "Land",
-    FlightMode.TAKEOFF: "Takeoff",
-    FlightMode.LOITER: "Hold",
-    FlightMode.POSCTL: "Position",
-    FlightMode.ALTCTL: "Altitude",
-    FlightMode.MANUAL: "Manual",
-    FlightMode.STABILIZED: "Stabilized",
-    FlightMode.ACRO: "Acro",
-    FlightMode.FOLLOW_TARGET: "Follow Target",
-    FlightMode.PRECLAND: "Precision Landing",
+    Px4Mode.OFFBOARD: "Offboard",
+    Px4Mode.MISSION: "Mission",
+    Px4Mode.RTL: "Return",
+    Px4Mode.LAND: "Land",
+    Px4Mode.TAKEOFF: "Takeoff",
+    Px4Mode.LOITER: "Hold",
+    Px4Mode.POSCTL: "Position",
+    Px4Mode.ALTCTL: "Altitude",
+    Px4Mode.MANUAL: "Manual",
+    Px4Mode.STABILIZED: "Stabilized",
+    Px4Mode.ACRO: "Acro",
+    Px4Mode.FOLLOW_TARGET: "Follow Target",
+    Px4Mode.PRECLAND: "Precision Landing",
 }
 
 # PX4 notices the lost offboard signal ~50 ms after COM_OF_LOSS_T ("Failsafe activated" at 1.05 s on SIH).
@@ -72,7 +72,7 @@ LAND_DETECT_DELAY_S = 3.6
 class ModeChange:
     """What the autopilot must do after a decision: (re)activate the navigator for a mode."""
 
-    mode: FlightMode
+    mode: Px4Mode
 
 
 class Commander:
@@ -85,9 +85,9 @@ class Commander:
         self._ground_contact_since_s = math.nan
         self._landed_since_s = math.nan
         self._failsafe_pending_s = math.nan
-        self._failsafe_action_mode: FlightMode | None = None
+        self._failsafe_action_mode: Px4Mode | None = None
         self._battery_warned = 0
-        self.pending_activation: FlightMode | None = None
+        self.pending_activation: Px4Mode | None = None
         self.flight_terminated = False
         self.mission_valid = False  # a feasible mission is stored (AUTO.MISSION needs one)
         self._landed_after_flight = False  # airborne since arming: the next landing auto-disarms
@@ -104,7 +104,7 @@ class Commander:
             return False, "Arming denied: Resolve system health failures first"
         return True, ""
 
-    def _activate(self, mode: FlightMode) -> None:
+    def _activate(self, mode: Px4Mode) -> None:
         self.pending_activation = mode
 
     # --- arming ----------------------------------------------------------------------------
@@ -117,7 +117,7 @@ class Commander:
             if not ok:
                 s.announce(SEVERITY_CRITICAL, reason)
                 return TEMPORARILY_REJECTED
-            if s.nav_mode == FlightMode.OFFBOARD and not self.offboard_signal_present():
+            if s.nav_mode == Px4Mode.OFFBOARD and not self.offboard_signal_present():
                 s.announce(SEVERITY_CRITICAL, "Arming denied: Resolve system health failures first")
                 return TEMPORARILY_REJECTED
             if s.nav_mode in MANUAL_MODES:
@@ -156,7 +156,7 @@ class Commander:
         self._activate(s.user_mode)
 
     # --- modes ----------------------------------------------------------------------------
-    def set_mode(self, mode: FlightMode, intended: bool = True) -> int:
+    def set_mode(self, mode: Px4Mode, intended: bool = True) -> int:
         """Commander's verdict on a mode request (for DO_SET_MODE, the second COMMAND_ACK).
 
         ``intended=False`` is for NAV_TAKEOFF/NAV_LAND/NAV_RETURN_TO_LAUNCH: PX4
@@ -165,16 +165,16 @@ class Commander:
         """
         s = self.status
         word = _PX4_MODE_WORDS.get(mode, mode.px4_name)
-        if mode in MANUAL_MODES or mode in (FlightMode.FOLLOW_TARGET, FlightMode.PRECLAND):
+        if mode in MANUAL_MODES or mode in (Px4Mode.FOLLOW_TARGET, Px4Mode.PRECLAND):
             s.announce(SEVERITY_CRITICAL, f"Switching to {word} is currently not available")
             return TEMPORARILY_REJECTED
-        if mode == FlightMode.OFFBOARD and s.in_air and not self.offboard_signal_present():
+        if mode == Px4Mode.OFFBOARD and s.in_air and not self.offboard_signal_present():
             s.announce(SEVERITY_CRITICAL, f"Switching to {word} is currently not available")
             return TEMPORARILY_REJECTED
-        if mode != FlightMode.LOITER and mode != FlightMode.OFFBOARD and (not s.gps_ok or s.home is None):
+        if mode != Px4Mode.LOITER and mode != Px4Mode.OFFBOARD and (not s.gps_ok or s.home is None):
             s.announce(SEVERITY_CRITICAL, f"Switching to {word} is currently not available")
             return TEMPORARILY_REJECTED
-        if mode == FlightMode.MISSION and not self.mission_valid:
+        if mode == Px4Mode.MISSION and not self.mission_valid:
             s.announce(SEVERITY_CRITICAL, f"Switching to {word} is currently not available")
             return TEMPORARILY_REJECTED
         # TAKEOFF/LAND/RTL while disarmed are accepted, as PX4 does: the mode shows and nothing
@@ -188,15 +188,15 @@ class Commander:
         self._activate(mode)
         return ACCEPTED
 
-    def failsafe_mode_for_offboard_loss(self) -> FlightMode | None:
+    def failsafe_mode_for_offboard_loss(self) -> Px4Mode | None:
         """COM_OBL_RC_ACT mapped as PX4 does without RC (None: disarm/terminate)."""
         action = int(self.params["COM_OBL_RC_ACT"])
         if action in (0, 1, 2, 3):
-            return FlightMode.RTL
+            return Px4Mode.RTL
         if action == 4:
-            return FlightMode.LAND
+            return Px4Mode.LAND
         if action == 5:
-            return FlightMode.LOITER
+            return Px4Mode.LOITER
         return None
 
     # --- periodic checks ------------------------------------------------------------------
@@ -214,18 +214,18 @@ class Commander:
         if s.gps_ok and not gps_available:
             s.announce(SEVERITY_CRITICAL, "GPS lost")
             s.gps_ok = False
-            if s.armed and s.in_air and s.nav_mode not in (FlightMode.LAND,):
+            if s.armed and s.in_air and s.nav_mode not in (Px4Mode.LAND,):
                 # Without a position estimate PX4 can only descend: Land (it would use Descend).
                 s.failsafe = True
                 s.announce(SEVERITY_CRITICAL, "Failsafe activated")
-                s.set_nav_mode(FlightMode.LAND)
-                self._activate(FlightMode.LAND)
+                s.set_nav_mode(Px4Mode.LAND)
+                self._activate(Px4Mode.LAND)
         elif not s.gps_ok and gps_available and s.estimator_ok:
             s.gps_ok = True
 
     def _update_offboard_failsafe(self) -> None:
         s = self.status
-        if s.nav_mode != FlightMode.OFFBOARD or s.failsafe:
+        if s.nav_mode != Px4Mode.OFFBOARD or s.failsafe:
             return
         age = s.time_s - self.last_offboard_setpoint_s
         loss_t = self.params["COM_OF_LOSS_T"] + OFFBOARD_LOSS_DETECTION_DELAY_S
@@ -273,7 +273,7 @@ class Commander:
                     s.announce(SEVERITY_INFO, "Landing detected")
             else:
                 self._ground_contact_since_s = math.nan
-        elif s.landed_state == LANDED_TAKEOFF and not on_ground_contact and s.nav_mode != FlightMode.TAKEOFF:
+        elif s.landed_state == LANDED_TAKEOFF and not on_ground_contact and s.nav_mode != Px4Mode.TAKEOFF:
             s.landed_state = LANDED_IN_AIR
         if s.landed_state == LANDED_ON_GROUND:
             if not math.isfinite(self._landed_since_s):
@@ -294,11 +294,11 @@ class Commander:
         if fraction <= crit and self._battery_warned < 2:
             self._battery_warned = 2
             s.announce(SEVERITY_CRITICAL, "Critical battery level!")
-            if int(self.params["COM_LOW_BAT_ACT"]) in (1, 3) and s.in_air and s.nav_mode not in (FlightMode.RTL, FlightMode.LAND):
+            if int(self.params["COM_LOW_BAT_ACT"]) in (1, 3) and s.in_air and s.nav_mode not in (Px4Mode.RTL, Px4Mode.LAND):
                 s.failsafe = True
                 s.announce(SEVERITY_CRITICAL, "Failsafe activated")
-                s.set_nav_mode(FlightMode.RTL)
-                self._activate(FlightMode.RTL)
+                s.set_nav_mode(Px4Mode.RTL)
+                self._activate(Px4Mode.RTL)
         elif fraction <= low and self._battery_warned < 1:
             self._battery_warned = 1
             s.announce(SEVERITY_WARNING, "Low battery level!")

@@ -33,8 +33,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import development
 
 from sitl.ground_station import GroundStation
-from sitl.px4_modes import FlightMode
-from sitl.px4_params import MAV_PARAM_TYPE_INT32, decode_param_value, encode_param_value
+from flightstack.px4_modes import Px4Mode
+from flightstack.param_encoding import MAV_PARAM_TYPE_INT32, decode_param_value, encode_param_value
 
 M = development  # mavutil.mavlink's constants, with CURRENT_MODE (436), which the default dialect lacks
 
@@ -63,7 +63,7 @@ METRES_PER_DEG_LAT = 111_111.0
 
 def mode_name(custom_mode: int) -> str:
     """PX4's name of a HEARTBEAT custom_mode (``AUTO.LOITER``), or the number if it is not a mode PX4 flies."""
-    mode = FlightMode.from_custom_mode(int(custom_mode))
+    mode = Px4Mode.from_custom_mode(int(custom_mode))
     return mode.px4_name if mode is not None else str(int(custom_mode))
 
 
@@ -461,7 +461,7 @@ class Flight:
         self.outcome.acks[label] = results
         return results
 
-    def set_mode(self, label: str, mode: FlightMode) -> list[int]:
+    def set_mode(self, label: str, mode: Px4Mode) -> list[int]:
         """DO_SET_MODE as MAVSDK sends it (base_mode with SAFETY_ARMED when armed)."""
         main, sub = mode.value
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if self.client.armed() else 0)
@@ -490,7 +490,7 @@ class Flight:
     def wait(self, seconds: float) -> None:
         self.client.wait_boot(seconds)
 
-    def wait_mode(self, mode: FlightMode, timeout_s: float) -> bool:
+    def wait_mode(self, mode: Px4Mode, timeout_s: float) -> bool:
         return self.client.wait_for(lambda: self.client.custom_mode() == mode.custom_mode, timeout_s)
 
     def wait_armed(self, armed: bool, timeout_s: float) -> bool:
@@ -527,7 +527,7 @@ class Flight:
                 return boot_s
         return None
 
-    def mode_time(self, mode: FlightMode, since_boot_s: float) -> float | None:
+    def mode_time(self, mode: Px4Mode, since_boot_s: float) -> float | None:
         """The autopilot's time the mode *became* ``mode`` after ``since_boot_s`` (CURRENT_MODE, else HEARTBEAT).
 
         A change, not a report: CURRENT_MODE at 20 Hz still says the old mode just after a command.
@@ -646,7 +646,7 @@ def take_off_to_hold(f: Flight, timeout_s: float = 20.0) -> bool:
     """Arm, NAV_TAKEOFF (MIS_TAKEOFF_ALT 2.5 m), until Hold (AUTO.LOITER) above 2 m."""
     f.arm()
     f.takeoff()
-    return f.wait_mode(FlightMode.LOITER, timeout_s) and f.wait_height(2.0, timeout_s)
+    return f.wait_mode(Px4Mode.LOITER, timeout_s) and f.wait_height(2.0, timeout_s)
 
 
 def disarmed_commands(f: Flight) -> None:
@@ -654,9 +654,9 @@ def disarmed_commands(f: Flight) -> None:
     f.takeoff("takeoff disarmed")
     f.wait(1.0)
     f.outcome.figures["armed after takeoff disarmed"] = float(bool(f.client.armed()))
-    f.set_mode("LOITER", FlightMode.LOITER)
+    f.set_mode("LOITER", Px4Mode.LOITER)
     f.wait(1.0)
-    f.set_mode("OFFBOARD no stream", FlightMode.OFFBOARD)
+    f.set_mode("OFFBOARD no stream", Px4Mode.OFFBOARD)
     f.wait(1.5)  # a HEARTBEAT shows the mode
     f.arm("arm in OFFBOARD, no stream")
     f.wait(1.0)
@@ -668,7 +668,7 @@ def disarmed_commands(f: Flight) -> None:
     f.disarm("disarm on the ground")
     f.client.stop_stream()
     f.wait(1.5)
-    f.set_mode("LOITER again", FlightMode.LOITER)
+    f.set_mode("LOITER again", Px4Mode.LOITER)
     f.wait(1.5)
 
 
@@ -683,7 +683,7 @@ def arm_and_disarm(f: Flight) -> None:
 def takeoff_and_land(f: Flight) -> None:
     """(b) Arm, take off (AUTO.TAKEOFF hands over to Hold while climbing), land, auto-disarm."""
     take_off_to_hold(f)
-    loiter_s = f.mode_time(FlightMode.LOITER, f.marks["takeoff"])
+    loiter_s = f.mode_time(Px4Mode.LOITER, f.marks["takeoff"])
     f.outcome.figures["height at hand-over to LOITER m"] = _height_at(f, loiter_s)
     f.wait(3.0)
     f.land()
@@ -706,26 +706,26 @@ def offboard_in_the_air(f: Flight) -> None:
     f.outcome.figures["COM_OBL_RC_ACT echoed"] = float(max(f.client.set_param_int("COM_OBL_RC_ACT", 5), default=math.nan))
     take_off_to_hold(f)
     f.wait(1.0)
-    f.set_mode("OFFBOARD no stream, in the air", FlightMode.OFFBOARD)
+    f.set_mode("OFFBOARD no stream, in the air", Px4Mode.OFFBOARD)
     f.wait(1.5)
-    f.outcome.figures["in OFFBOARD after no-stream request"] = float(f.client.custom_mode() == FlightMode.OFFBOARD.custom_mode)
+    f.outcome.figures["in OFFBOARD after no-stream request"] = float(f.client.custom_mode() == Px4Mode.OFFBOARD.custom_mode)
     here = f.client.position()
     target = (float(here[1]) + 3.0, float(here[2]), float(here[3]))
     f.client.stream(MASK_POSITION_FF8, target)
     f.wait(0.5)
-    f.set_mode("OFFBOARD, 0xFF8 stream", FlightMode.OFFBOARD)
+    f.set_mode("OFFBOARD, 0xFF8 stream", Px4Mode.OFFBOARD)
     f.wait(1.0)
-    f.outcome.figures["in OFFBOARD with 0xFF8 stream"] = float(f.client.custom_mode() == FlightMode.OFFBOARD.custom_mode)
+    f.outcome.figures["in OFFBOARD with 0xFF8 stream"] = float(f.client.custom_mode() == Px4Mode.OFFBOARD.custom_mode)
     f.client.stream(MASK_POSITION_YAW, target)
     f.wait(0.5)
-    f.set_mode("OFFBOARD, 2552 stream", FlightMode.OFFBOARD)
+    f.set_mode("OFFBOARD, 2552 stream", Px4Mode.OFFBOARD)
     f.wait(4.0)
     f.outcome.figures["north flown in offboard m"] = float(f.client.position()[1] - here[1])
     last_s = f.client.stop_stream()
-    f.wait_mode(FlightMode.LOITER, 5.0)
+    f.wait_mode(Px4Mode.LOITER, 5.0)
     f.wait(1.5)
     f.timing("last setpoint -> Failsafe activated", last_s, f.text_time("Failsafe activated"))
-    f.timing("last setpoint -> LOITER", last_s, f.mode_time(FlightMode.LOITER, last_s))
+    f.timing("last setpoint -> LOITER", last_s, f.mode_time(Px4Mode.LOITER, last_s))
 
 
 def mission_items(home: tuple[float, float, float], leg_m: float = 6.0) -> list[dict]:
@@ -757,7 +757,7 @@ def mission_with_speed_changes(f: Flight) -> None:
     """(d) Upload and fly a mission with DO_CHANGE_SPEED between waypoints; MISSION_ITEM_REACHED as it comes."""
     f.outcome.figures["MISSION_ACK type"] = float(_or_nan(f.client.upload_mission(mission_items(f.home()))))
     f.arm()
-    f.set_mode("MISSION", FlightMode.MISSION)
+    f.set_mode("MISSION", Px4Mode.MISSION)
     done = f.client.wait_for(lambda: f.text_time("Mission finished") is not None, 45.0)
     if done:
         f.wait(2.0)  # a re-sent MISSION_ITEM_REACHED or two

@@ -20,7 +20,7 @@ from typing import Self
 import numpy as np
 from pymavlink import mavutil
 
-from sitl.px4_modes import FlightMode
+from flightstack.px4_modes import Px4Mode
 
 mavlink = mavutil.mavlink
 
@@ -36,7 +36,7 @@ class SeenVehicle:
     """What the ground station sees of the vehicle (its estimate, not the truth): the fields of
     :meth:`sitl.MockAutopilot.snapshot` that walkers and evaluations read, so they run on real PX4 too."""
 
-    mode: FlightMode | None
+    mode: Px4Mode | None
     armed: bool
     position_ned_m: np.ndarray
     velocity_ned_m_s: np.ndarray
@@ -106,7 +106,7 @@ class GroundStation:
         beat, pos, att = latest.get("HEARTBEAT"), latest.get("LOCAL_POSITION_NED"), latest.get("ATTITUDE")
         nan3 = np.full(3, np.nan)
         return SeenVehicle(
-            FlightMode.from_custom_mode(int(beat["custom_mode"])) if beat else None,
+            Px4Mode.from_custom_mode(int(beat["custom_mode"])) if beat else None,
             bool(beat and beat["base_mode"] & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
             np.array([pos["x"], pos["y"], pos["z"]], float) if pos else nan3,
             np.array([pos["vx"], pos["vy"], pos["vz"]], float) if pos else nan3,

@@ -13,7 +13,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import development as mavlink
 
-from sitl.px4_modes import FlightMode, base_mode_for
+from flightstack.px4_modes import Px4Mode, base_mode_for
 from sitl.status import VehicleStatus
 from sitl.vehicle_model import GRAVITY_M_S2
 
@@ -47,8 +47,8 @@ def heartbeat(mav: mavlink.MAVLink, status: VehicleStatus) -> mavlink.MAVLink_me
 
 def current_mode(mav: mavlink.MAVLink, status: VehicleStatus) -> mavlink.MAVLink_message:
     standard = {
-        FlightMode.POSCTL: 1, FlightMode.ALTCTL: 3, FlightMode.LOITER: 4, FlightMode.RTL: 5,
-        FlightMode.MISSION: 6, FlightMode.LAND: 7, FlightMode.TAKEOFF: 8,
+        Px4Mode.POSCTL: 1, Px4Mode.ALTCTL: 3, Px4Mode.LOITER: 4, Px4Mode.RTL: 5,
+        Px4Mode.MISSION: 6, Px4Mode.LAND: 7, Px4Mode.TAKEOFF: 8,
     }.get(status.nav_mode, 0)
     return mav.current_mode_encode(standard, status.nav_mode.custom_mode, status.user_mode.custom_mode)
 
@@ -58,7 +58,7 @@ def sys_status(mav: mavlink.MAVLink, status: VehicleStatus, voltage_v: float, cu
     if not status.gps_ok:
         health &= ~MAV_SYS_STATUS_SENSOR_GPS
     ready = status.gps_ok and status.estimator_ok and status.home is not None
-    if not ready or (status.nav_mode == FlightMode.OFFBOARD and not status.offboard_signal and not status.armed):
+    if not ready or (status.nav_mode == Px4Mode.OFFBOARD and not status.offboard_signal and not status.armed):
         health &= ~MAV_SYS_STATUS_PREARM_CHECK
     return mav.sys_status_encode(
         SENSORS_PRESENT, SENSORS_ENABLED, health, 117, int(voltage_v * 1000), int(current_a * 100),

@@ -35,7 +35,7 @@ from flightstack.mission_items import (
 )
 from sitl.geodesy import LocalFrame
 from sitl.position_control import TrajectorySetpoint
-from sitl.px4_modes import FlightMode
+from flightstack.px4_modes import Px4Mode
 from sitl.px4_params import ParameterStore
 from sitl.status import (
     LANDED_IN_AIR,
@@ -106,7 +106,7 @@ class Navigator:
         self.requested_takeoff_alt_m = math.nan  # NAV_TAKEOFF's param7 as height above home; NaN = MIS_TAKEOFF_ALT
         self._mission_takeoff = False  # the climb belongs to a NAV_TAKEOFF item (else to a first waypoint)
         self._rtl_alt_z = 0.0
-        self._mode: FlightMode | None = None
+        self._mode: Px4Mode | None = None
         self._descend_xy: np.ndarray | None = None
         self.events: list[str] = []  # "mission_finished", "rtl_requested", "landed_request"
 
@@ -129,14 +129,14 @@ class Navigator:
                             lim.horizontal_accel_m_s2, 0.5, lim.down_accel_m_s2, 0.5)
 
     # --- mode entry -------------------------------------------------------------------------
-    def activate(self, mode: FlightMode, status: VehicleStatus, position: np.ndarray, velocity: np.ndarray, yaw_rad: float) -> None:
+    def activate(self, mode: Px4Mode, status: VehicleStatus, position: np.ndarray, velocity: np.ndarray, yaw_rad: float) -> None:
         """Called by commander when an AUTO mode starts flying."""
         self._mode = mode
         self._goto_after_spoolup = None
         self._yaw_sp = yaw_rad
         self._phase_started_s = status.time_s
         self.trajectory.reset(position, velocity)
-        if mode == FlightMode.TAKEOFF:
+        if mode == Px4Mode.TAKEOFF:
             # Takeoff::set_takeoff_position (on_activation) says it; the navigator runs no mode while disarmed
             # (navigator_main.cpp: "Do not execute any state machine while we are disarmed"), so an armed
             # vehicle hears it and a disarmed NAV_TAKEOFF is silent.
@@ -148,17 +148,17 @@ class Navigator:
                 # the global altitude) + MIS_TAKEOFF_ALT, not home + MIS_TAKEOFF_ALT (home is 0.2-0.5 m off).
                 home_z = status.home.local_ned_m[2] if status.home else 0.0
                 self._start_takeoff(status, position, home_z - position[2] + self.params["MIS_TAKEOFF_ALT"])
-        elif mode == FlightMode.LOITER:
+        elif mode == Px4Mode.LOITER:
             if status.in_air:
                 self.trajectory.brake(self._limits())
                 self.phase = Phase.HOLD
             else:
                 self.phase = Phase.IDLE
-        elif mode == FlightMode.LAND:
+        elif mode == Px4Mode.LAND:
             self._start_descent(status, position)
-        elif mode == FlightMode.RTL:
+        elif mode == Px4Mode.RTL:
             self._start_rtl(status, position)
-        elif mode == FlightMode.MISSION:
+        elif mode == Px4Mode.MISSION:
             self._start_mission(status, position)
         else:
             self.phase = Phase.IDLE
@@ -446,7 +446,7 @@ class Navigator:
         target = self._takeoff_target
         if target is None:
             return None
-        if self._mode == FlightMode.TAKEOFF:
+        if self._mode == Px4Mode.TAKEOFF:
             # PX4 hands over to Hold once the altitude is within the altitude acceptance radius, still climbing:
             # MissionBlock::is_mission_item_reached_or_completed (NAV_CMD_TAKEOFF, rotary wing) takes
             # NAV_MC_ALT_RAD (0.8 m), halved where the takeoff altitude is below it ("require only altitude").
@@ -517,7 +517,7 @@ class Navigator:
     def on_landed(self) -> None:
         """Touchdown confirmed by the land detector; a mission's LAND item counts as reached then."""
         self.phase = Phase.IDLE
-        if self._mode == FlightMode.MISSION and self.mission and not self.progress.finished:
+        if self._mode == Px4Mode.MISSION and self.mission and not self.progress.finished:
             seq = self.progress.current_seq
             if 0 <= seq < len(self.mission) and self.mission[seq].command == MAV_CMD_NAV_LAND:
                 self.progress.last_reached_seq = seq

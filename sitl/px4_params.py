@@ -8,21 +8,23 @@ on (``SYS_AUTOSTART``, ``COM_SPOOLUP_TIME``...).  Values set by a client are
 kept for the run, like PX4 keeps them until reboot (no persistence to disk).
 
 PX4 sends INT32 parameters bytewise-encoded in PARAM_VALUE's float field
-(MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE); :func:`encode_param_value`
-and :func:`decode_param_value` do that conversion.
+(MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE): ``flightstack.param_encoding``.
 """
 
 from __future__ import annotations
 
 import csv
 import math
-import struct
 import threading
 from dataclasses import dataclass
 from importlib import resources
 
-MAV_PARAM_TYPE_INT32 = 6
-MAV_PARAM_TYPE_REAL32 = 9
+from flightstack.param_encoding import (
+    MAV_PARAM_TYPE_INT32,
+    MAV_PARAM_TYPE_REAL32,
+    decode_param_value,
+    encode_param_value,
+)
 
 # Parameters PX4 has that are not in the recording but that the mock uses.
 _EXTRA_PARAMS: tuple[tuple[str, float, int], ...] = (
@@ -43,20 +45,6 @@ _EXTRA_PARAMS: tuple[tuple[str, float, int], ...] = (
     ("MAV_COMP_ID", 1, MAV_PARAM_TYPE_INT32),
     ("CAL_BARO0_OFF", 0.0, MAV_PARAM_TYPE_REAL32),
 )
-
-
-def encode_param_value(value: float, param_type: int) -> float:
-    """The float PX4 puts in PARAM_VALUE.param_value for a parameter of ``param_type``."""
-    if param_type == MAV_PARAM_TYPE_INT32:
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
-    return float(value)
-
-
-def decode_param_value(raw: float, param_type: int) -> float:
-    """Inverse of :func:`encode_param_value` (PARAM_SET carries the same encoding)."""
-    if param_type == MAV_PARAM_TYPE_INT32:
-        return float(struct.unpack("<i", struct.pack("<f", raw))[0])
-    return float(raw)
 
 
 @dataclass

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from sitl.camera import CameraFrame, SyntheticCamera
 from sitl.world import CAR_COLOURS, SHIRT_COLOURS, StreetLayout, World, barrier, parked_car, pedestrian, street, tree
 

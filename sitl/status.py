@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sitl.px4_modes import FlightMode
+from flightstack.px4_modes import Px4Mode
 
 # MAV_LANDED_STATE
 LANDED_UNDEFINED = 0
@@ -59,8 +59,8 @@ class VehicleStatus:
     time_s: float = 0.0
     armed: bool = False
     arm_time_s: float = math.nan
-    user_mode: FlightMode = FlightMode.LOITER  # the mode the user asked for (PX4's "intended" mode)
-    nav_mode: FlightMode = FlightMode.LOITER  # the mode actually flying (differs during a failsafe)
+    user_mode: Px4Mode = Px4Mode.LOITER  # the mode the user asked for (PX4's "intended" mode)
+    nav_mode: Px4Mode = Px4Mode.LOITER  # the mode actually flying (differs during a failsafe)
     failsafe: bool = False
     landed_state: int = LANDED_ON_GROUND
     takeoff_started_s: float = math.nan
@@ -77,12 +77,12 @@ class VehicleStatus:
         """Queue a STATUSTEXT; PX4 ends texts that are also events with a tab."""
         self.announcements.append(Announcement(severity, text + ("\t" if tab else "")))
 
-    def set_nav_mode(self, mode: FlightMode) -> None:
+    def set_nav_mode(self, mode: Px4Mode) -> None:
         if mode != self.nav_mode:
             self.nav_mode = mode
             self.mode_changed = True
 
-    def set_user_mode(self, mode: FlightMode) -> None:
+    def set_user_mode(self, mode: Px4Mode) -> None:
         if mode != self.user_mode or mode != self.nav_mode:
             self.mode_changed = True
         self.user_mode = mode
@@ -101,6 +101,6 @@ class VehicleStatus:
             return MAV_STATE_UNINIT
         if self.armed:
             return MAV_STATE_ACTIVE
-        if self.nav_mode == FlightMode.OFFBOARD and not self.offboard_signal:
+        if self.nav_mode == Px4Mode.OFFBOARD and not self.offboard_signal:
             return MAV_STATE_UNINIT
         return MAV_STATE_STANDBY

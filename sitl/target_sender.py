@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.px4_modes import FlightMode
+from flightstack.px4_modes import Px4Mode
 from sitl.walker import Walker
 
 __all__ = ["TargetSender", "TruthSample"]
@@ -35,7 +35,7 @@ class TruthSample:
     drone_position_ned_m: np.ndarray
     drone_velocity_ned_m_s: np.ndarray
     drone_yaw_rad: float
-    mode: FlightMode
+    mode: Px4Mode
     vip_position_ned_m: np.ndarray
     vip_velocity_ned_m_s: np.ndarray
     vip_heading_rad: float
@@ -89,7 +89,7 @@ class TargetSender(threading.Thread):
                 await asyncio.sleep(0.02)
                 now = time.monotonic()
                 snap = self.autopilot.snapshot()
-                if self.walking_since is None and snap.mode == FlightMode.OFFBOARD:
+                if self.walking_since is None and snap.mode == Px4Mode.OFFBOARD:
                     self.walking_since = now
                 if self.walking_since is not None:
                     self.walker.step(now - last)

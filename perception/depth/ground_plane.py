@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 
 
 class GroundPlaneDepth:

@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from controllers import follow_cli
-from controllers.evaluation import PX4_FOLLOW_ME_10HZ
+from mission.cli import follow as follow_cli
+from sitl.evaluation import PX4_FOLLOW_ME_10HZ
 from mission.cli import UserError
 
 pytestmark = pytest.mark.timeout(240)
@@ -40,9 +40,9 @@ def test_bad_arguments_are_refused_in_one_line(overrides, match):
 
 def _truth_figures(sender, legs: list, target_d: float = 5.0, target_h: float = 5.0) -> dict:
     """PX4 Follow-Me's figures from the mock's ground truth and the walker, after the first 10 s of
-    walking, by the bench's own definitions (``controllers.evaluation.follow_metrics``).  The truth
+    walking, by the bench's own definitions (``sitl.evaluation.follow_metrics``).  The truth
     carries no acceleration, so its jerk figures are NaN: the command's report gives the jerk."""
-    from controllers.evaluation import follow_metrics, log_from_truth
+    from sitl.evaluation import follow_metrics, log_from_truth
     from controllers.follower import FollowerConfig
 
     log = log_from_truth("follow", sender.truth, target_d, target_h)
@@ -66,7 +66,7 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     """
     from mission.geodesy import LocalFrame
     from sitl import MockAutopilot, SitlConfig
-    from sitl.px4_modes import FlightMode as Px4Mode
+    from flightstack.px4_modes import Px4Mode
     from sitl.target_sender import TargetSender
     from sitl.walker import px4_followme_walk
 
@@ -133,7 +133,7 @@ def test_mavsdk_follow_me_drives_follow_and_its_stop_holds_and_its_start_resumes
     makes the drone catch up with the walker and follow behind it again."""
     from mission.geodesy import LocalFrame
     from sitl import MockAutopilot, SitlConfig
-    from sitl.px4_modes import FlightMode as Px4Mode
+    from flightstack.px4_modes import Px4Mode
     from sitl.target_sender import TargetSender
     from sitl.walker import Walk
 

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from controllers.follow_target import FollowTargetReceiver, to_pymavlink_url
+from flightstack.follow_target import FollowTargetReceiver, to_pymavlink_url
 
 PORT = 14648  # clear of the follow CLI test's 14647
 
@@ -135,7 +135,7 @@ def test_mavsdk_follow_me_drives_the_endpoint_as_it_drives_px4(endpoint, sender)
     from mavsdk.asyncio.plugins.follow_me import FollowMeAsync
     from mavsdk.plugins.follow_me import FollowMeError, TargetLocation
 
-    from controllers.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
+    from flightstack.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
 
     rx = FollowTargetReceiver(endpoint, FollowMePeerConfig(distance_m=5.0, height_m=5.5))
 
@@ -189,8 +189,8 @@ def test_mavsdk_follow_me_drives_the_endpoint_as_it_drives_px4(endpoint, sender)
 def test_the_endpoint_refuses_what_only_the_vehicle_can_do_and_survives_garbage():
     from pymavlink import mavutil
 
-    from controllers.follow_me_peer import FollowMePeerConfig
-    from sitl.px4_modes import FlightMode
+    from flightstack.follow_me_peer import FollowMePeerConfig
+    from flightstack.px4_modes import Px4Mode
 
     rx = FollowTargetReceiver(f"udpin://127.0.0.1:{PEER_PORT + 1}", FollowMePeerConfig(distance_m=5.0))
     tx = mavutil.mavlink_connection(f"udpout:127.0.0.1:{PEER_PORT + 1}", source_system=245, source_component=190)
@@ -198,11 +198,11 @@ def test_the_endpoint_refuses_what_only_the_vehicle_can_do_and_survives_garbage(
         tx.mav.heartbeat_send(6, 8, 0, 0, 4)  # a GCS: the endpoint learns where to answer
         hb = _wait_for(tx, "HEARTBEAT", where=lambda m: m.get_srcSystem() == 1)
         assert hb is not None and (hb.type, hb.autopilot) == (2, 12)  # a PX4 quadrotor ...
-        assert hb.custom_mode == FlightMode.FOLLOW_TARGET.custom_mode and not hb.base_mode & 128  # ... following, disarmed
+        assert hb.custom_mode == Px4Mode.FOLLOW_TARGET.custom_mode and not hb.base_mode & 128  # ... following, disarmed
         rx.peer.armed = True
         assert _wait_for(tx, "HEARTBEAT", where=lambda m: m.base_mode & 128) is not None
 
-        main, sub = FlightMode.RTL.value
+        main, sub = Px4Mode.RTL.value
         tx.mav.command_long_send(1, 1, 176, 0, 1, int(main), int(sub), 0, 0, 0, 0)
         ack = _wait_for(tx, "COMMAND_ACK", where=lambda m: m.command == 176)
         assert ack is not None and ack.result == 2  # DENIED: it is not the vehicle's link

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from controllers.geometry import (
     PAPER_T_DETECT_S,
     BandConfig,

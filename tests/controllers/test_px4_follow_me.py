@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.evaluation import (
+from sitl.evaluation import (
     PX4_FOLLOW_ME_1HZ,
     PX4_FOLLOW_ME_10HZ,
     follow_metrics,

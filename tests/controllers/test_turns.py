@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.evaluation import follow_metrics, run_closed_loop
+from sitl.evaluation import follow_metrics, run_closed_loop
 from controllers.follower import Follower, FollowerConfig
 from controllers.mpc import MpcFollower, MpcProblemInput
 from controllers.vip_estimator import VipEstimator, VipEstimatorConfig

@@ -8,7 +8,7 @@ import time
 import pytest
 
 from flightstack import FlightMode, LinkEventKind, OffboardSessionEnded, Vehicle
-from sitl.px4_modes import FlightMode as Px4Mode
+from flightstack.px4_modes import Px4Mode
 
 pytestmark = pytest.mark.timeout(120)
 

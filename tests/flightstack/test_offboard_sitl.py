@@ -16,7 +16,7 @@ from flightstack import (
     SetpointRejected,
     Vehicle,
 )
-from sitl.px4_modes import FlightMode as Px4Mode
+from flightstack.px4_modes import Px4Mode
 
 pytestmark = pytest.mark.timeout(150)
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from mission.cli import main
 from perception.depth.calibration import CalibrationError, DepthCalibration, fit_depth_calibration
 from perception.depth.ground_plane import GroundPlaneDepth

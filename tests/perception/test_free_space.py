@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from perception.local_planner import (
     PlannerConfig,
     free_space_widths,

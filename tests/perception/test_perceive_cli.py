@@ -94,4 +94,4 @@ def test_unreadable_video_and_empty_folder(tmp_path, capsys):
 def test_synthetic_backends_refuse_real_images(shared_data, tmp_path, capsys):
     code = main(["perceive", str(shared_data / "images" / "bus.jpg"), "--detector", "synthetic", "--out", str(tmp_path / "o"), "--no-progress"])
     assert code == 2
-    assert "needs frames from sitl.camera" in capsys.readouterr().err
+    assert "needs simulated frames" in capsys.readouterr().err

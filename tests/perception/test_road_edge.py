@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from perception.local_planner import road_edge_box_px, road_edge_check
 from perception.pipeline import PerceptionPipeline, PipelineConfig
 from sitl.camera import SyntheticCamera

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from sitl.camera import CameraNoise, SyntheticCamera
 from sitl.world import Label, World, parked_car, scenario_clear_footpath, street
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from perception.detectors.vest import HazardVestDetector
-from perception.synthetic import GroundTruthDetector
+from sitl.ground_truth import GroundTruthDetector
 from sitl.camera import CameraNoise, SyntheticCamera
 from sitl.world import scenario_crowd
 

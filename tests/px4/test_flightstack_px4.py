@@ -18,7 +18,7 @@ from flightstack import (
     SetpointRejected,
     Vehicle,
 )
-from sitl.px4_modes import FlightMode as Px4Mode
+from flightstack.px4_modes import Px4Mode
 from sitl.udp_relay import UdpRelay
 
 pytestmark = pytest.mark.timeout(240)

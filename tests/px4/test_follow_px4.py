@@ -20,9 +20,9 @@ import time
 import numpy as np
 import pytest
 
-from controllers import follow_cli
+from mission.cli import follow as follow_cli
 from mission.geodesy import LocalFrame
-from sitl.px4_modes import FlightMode as Px4Mode
+from flightstack.px4_modes import Px4Mode
 from sitl.target_sender import TargetSender
 from sitl.walker import Walk, px4_followme_walk
 

@@ -8,7 +8,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from sitl.px4_modes import FlightMode
+from flightstack.px4_modes import Px4Mode
 
 M = mavutil.mavlink
 
@@ -44,7 +44,7 @@ def _airborne_in_offboard(ap, gcs, until) -> SetpointStream:
     gcs.wait_ready()
     stream = SetpointStream(gcs, 0.0, 0.0, -3.0).start()
     assert gcs.set_mode(6, 0)[-1:] == [0]  # (the two-ACK pattern itself is checked in test_wire_protocol)
-    assert until(lambda: ap.snapshot().mode == FlightMode.OFFBOARD, 5)
+    assert until(lambda: ap.snapshot().mode == Px4Mode.OFFBOARD, 5)
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [0]
     assert until(lambda: -ap.snapshot().position_ned_m[2] > 2.5, 15)
     return stream
@@ -52,7 +52,7 @@ def _airborne_in_offboard(ap, gcs, until) -> SetpointStream:
 
 @pytest.mark.parametrize(
     ("action", "expected_mode"),
-    [(None, FlightMode.RTL), (5, FlightMode.LOITER), (4, FlightMode.LAND)],
+    [(None, Px4Mode.RTL), (5, Px4Mode.LOITER), (4, Px4Mode.LAND)],
     ids=["default-no-rc-gives-return", "hold", "land"],
 )
 def test_offboard_loss_failsafe_fires_after_com_of_loss_t_with_configured_action(autopilot_factory, gcs, until, action, expected_mode):
@@ -61,11 +61,11 @@ def test_offboard_loss_failsafe_fires_after_com_of_loss_t_with_configured_action
         ap.set_param("COM_OBL_RC_ACT", action)
     stream = _airborne_in_offboard(ap, gcs, until)
     last = stream.stop()
-    msg = gcs.recv("CURRENT_MODE", 5.0, lambda m: m.custom_mode != FlightMode.OFFBOARD.custom_mode)
+    msg = gcs.recv("CURRENT_MODE", 5.0, lambda m: m.custom_mode != Px4Mode.OFFBOARD.custom_mode)
     elapsed = time.monotonic() - last
     assert msg is not None, "no failsafe mode change"
     assert msg.custom_mode == expected_mode.custom_mode
-    assert msg.intended_custom_mode == FlightMode.OFFBOARD.custom_mode  # the user's intention is kept
+    assert msg.intended_custom_mode == Px4Mode.OFFBOARD.custom_mode  # the user's intention is kept
     assert elapsed == pytest.approx(1.09, abs=0.3)  # PX4 SIH: 1.05 s "Failsafe activated", 1.09 s mode change
     assert any("Failsafe activated" in t for t in gcs.texts)
     hb = gcs.recv("HEARTBEAT", 2.0)
@@ -79,7 +79,7 @@ def test_stream_that_stutters_below_the_timeout_keeps_offboard(autopilot_factory
     for _ in range(4):
         time.sleep(0.7)  # gaps of 0.7 s < COM_OF_LOSS_T = 1 s
         gcs.send_position_setpoint(0.0, 0.0, -3.0)
-    assert ap.snapshot().mode == FlightMode.OFFBOARD and not ap.snapshot().failsafe
+    assert ap.snapshot().mode == Px4Mode.OFFBOARD and not ap.snapshot().failsafe
 
 
 def test_failsafe_return_lands_disarms_and_shows_offboard_again(autopilot_factory, gcs, until):
@@ -90,7 +90,7 @@ def test_failsafe_return_lands_disarms_and_shows_offboard_again(autopilot_factor
     while ap.snapshot().armed and time.monotonic() < deadline:
         gcs.recv("STATUSTEXT", 0.05)  # keep reading, so the texts are not lost in the socket buffer
     snap = ap.snapshot()
-    assert snap.mode == FlightMode.OFFBOARD  # PX4 reverts to the intended mode after the auto-disarm
+    assert snap.mode == Px4Mode.OFFBOARD  # PX4 reverts to the intended mode after the auto-disarm
     assert not snap.failsafe
     start = [t for t in gcs.texts if t.startswith("RTL: start return at")]
     assert start, gcs.texts
@@ -102,7 +102,7 @@ def test_gps_loss_in_flight_lands(autopilot_factory, gcs, until):
     ap = autopilot_factory(speedup=5.0)
     stream = _airborne_in_offboard(ap, gcs, until)
     ap.faults.gps_lost = True
-    assert until(lambda: ap.snapshot().mode == FlightMode.LAND, 3)
+    assert until(lambda: ap.snapshot().mode == Px4Mode.LAND, 3)
     raw = gcs.recv("GPS_RAW_INT", 2.0, lambda m: m.fix_type == 0)
     assert raw is not None
     stream.stop()
@@ -113,7 +113,7 @@ def test_critical_battery_returns_to_launch(autopilot_factory, gcs, until):
     ap = autopilot_factory(speedup=5.0)
     stream = _airborne_in_offboard(ap, gcs, until)
     ap.faults.battery_remaining_override = 0.05
-    assert until(lambda: ap.snapshot().mode == FlightMode.RTL, 3)
+    assert until(lambda: ap.snapshot().mode == Px4Mode.RTL, 3)
     stream.stop()
     battery = gcs.recv("BATTERY_STATUS", 5.0)
     assert battery is not None and battery.battery_remaining == 5

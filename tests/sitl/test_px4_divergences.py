@@ -19,7 +19,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from pymavlink import mavutil
 
 from sitl import setpoint_receiver
-from sitl.px4_modes import AutoSubMode, FlightMode, MainMode
+from flightstack.px4_modes import AutoSubMode, Px4Mode, MainMode
 
 M = mavutil.mavlink
 ACCEPTED, UNSUPPORTED = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_UNSUPPORTED
@@ -38,7 +38,7 @@ def _take_off(ap, gcs, until, height_m: float = 2.0) -> None:
     gcs.wait_ready()
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [ACCEPTED]
     assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == [ACCEPTED]
-    assert until(lambda: ap.snapshot().mode == FlightMode.LOITER and -ap.snapshot().position_ned_m[2] > height_m, 30)
+    assert until(lambda: ap.snapshot().mode == Px4Mode.LOITER and -ap.snapshot().position_ned_m[2] > height_m, 30)
 
 
 class _MaskStream:
@@ -73,9 +73,9 @@ def test_position_only_mask_0xff8_with_force_bit_enters_offboard_and_flies_to_th
     with _MaskStream(gcs, POSITION_ONLY_WITH_FORCE_BIT, *target):
         acks = gcs.set_mode(MainMode.OFFBOARD, 0, armed=True)
         assert acks[-1:] == [ACCEPTED], acks
-        assert until(lambda: ap.snapshot().mode == FlightMode.OFFBOARD, 5)
+        assert until(lambda: ap.snapshot().mode == Px4Mode.OFFBOARD, 5)
         assert until(lambda: np.linalg.norm(ap.snapshot().position_ned_m - target) < 0.3, 30)
-        assert ap.snapshot().mode == FlightMode.OFFBOARD
+        assert ap.snapshot().mode == Px4Mode.OFFBOARD
     assert ap.snapshot().offboard_setpoints_ignored == 0
     assert not [t for t in gcs.texts if "force" in t or "ignored" in t]
 
@@ -204,7 +204,7 @@ async def test_goto_location_one_second_into_a_takeoff_climbs_and_flies_there(au
         mavsdk.destroy()
     assert height_at_goto < 0.3  # it was still on the ground when the reposition came
     assert there is not None
-    assert mode == FlightMode.LOITER
+    assert mode == Px4Mode.LOITER
 
 
 def test_reposition_is_unsupported_without_the_change_mode_flag_and_flown_with_it(autopilot_factory, gcs_factory, until):
@@ -215,7 +215,7 @@ def test_reposition_is_unsupported_without_the_change_mode_flag_and_flown_with_i
     assert gcs.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, lat, lon, alt) == [UNSUPPORTED]
     assert gcs.command(M.MAV_CMD_DO_REPOSITION, -1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, math.nan, lat, lon, alt) == [ACCEPTED]
     assert until(lambda: np.linalg.norm(ap.snapshot().position_ned_m - [10.0, 0.0, -6.0]) < 0.5, 30)
-    assert ap.snapshot().mode == FlightMode.LOITER
+    assert ap.snapshot().mode == Px4Mode.LOITER
 
 
 def _upload_mission(gcs, items: list[tuple[int, int, float, float, float, float, float]]) -> None:

@@ -14,7 +14,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from sitl.px4_modes import FlightMode
+from flightstack.px4_modes import Px4Mode
 
 M = mavutil.mavlink
 
@@ -70,7 +70,7 @@ def test_takeoff_and_landing_timeline_matches_px4_sih(autopilot_factory, gcs, un
 
     detected = rec.first(lambda s: s.landed_state == 3, t_arm) - t_takeoff
     liftoff = rec.first(lambda s: -s.position_ned_m[2] > 0.05, t_takeoff) - t_takeoff
-    to_hold = rec.first(lambda s: s.mode == FlightMode.LOITER, t_takeoff + 0.5) - t_takeoff
+    to_hold = rec.first(lambda s: s.mode == Px4Mode.LOITER, t_takeoff + 0.5) - t_takeoff
     hold_height = -[s for s in samples if s.time_s >= t_takeoff + to_hold][0].position_ned_m[2]
     peak = max(-s.position_ned_m[2] for s in samples if t_takeoff < s.time_s < t_land)
     reach95 = rec.first(lambda s: -s.position_ned_m[2] >= 0.95 * 2.5, t_takeoff) - t_takeoff  # above the ground, as GT

@@ -10,7 +10,7 @@ import pytest
 from flightstack.mission_items import MissionItem
 from sitl import MockAutopilot, SitlConfig
 from sitl.position_control import TrajectorySetpoint
-from sitl.px4_modes import FlightMode
+from flightstack.px4_modes import Px4Mode
 from sitl.simulated_vehicle import SimulatedVehicle
 from sitl.vehicle_model import GRAVITY_M_S2, MulticopterModel, WindModel
 
@@ -77,7 +77,7 @@ def test_mission_square_timeline_is_close_to_px4_sih():
     ]
     ap._store_mission(0, items)
     assert ap.commander.arm(False) == 0
-    assert ap.commander.set_mode(FlightMode.MISSION) == 0
+    assert ap.commander.set_mode(Px4Mode.MISSION) == 0
     t0 = ap.status.time_s
     reached: dict[int, float] = {}
     modes = []
@@ -94,8 +94,8 @@ def test_mission_square_timeline_is_close_to_px4_sih():
     assert reached[0] == pytest.approx(12.3, abs=2.0)  # takeoff item reached (SIH 12.3 s)
     assert 7.0 <= reached[2] - reached[1] <= 14.0  # a 40 m leg (SIH 11.8 s)
     assert 4.0 <= peak <= 5.2  # cruise stays below MPC_XY_CRUISE + a little (SIH 4.3-4.6 m/s)
-    assert modes[:2] == [FlightMode.MISSION, FlightMode.RTL]
-    assert ap.status.nav_mode == FlightMode.LOITER  # after the mission RTL and disarm: Hold
+    assert modes[:2] == [Px4Mode.MISSION, Px4Mode.RTL]
+    assert ap.status.nav_mode == Px4Mode.LOITER  # after the mission RTL and disarm: Hold
     assert math.hypot(*ap.vehicle.state.position_ned_m[:2]) < 1.0
 
 
@@ -111,7 +111,7 @@ def test_mission_ending_with_land_lands_there_once_and_disarms():
     texts: list[str] = []
     announce = ap.status.announce
     ap.status.announce = lambda severity, text, tab=True: (texts.append(text), announce(severity, text, tab))
-    assert ap.commander.arm(False) == 0 and ap.commander.set_mode(FlightMode.MISSION) == 0
+    assert ap.commander.arm(False) == 0 and ap.commander.set_mode(Px4Mode.MISSION) == 0
     t0 = ap.status.time_s
     while ap.status.armed and ap.status.time_s - t0 < 120:
         ap._step()

@@ -10,7 +10,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from sitl.px4_modes import FlightMode
+from flightstack.px4_modes import Px4Mode
 
 M = mavutil.mavlink
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3
@@ -35,7 +35,7 @@ def test_identity_is_px4_quadrotor_in_hold(autopilot_factory, gcs):
 
 @pytest.mark.parametrize(
     "mode",
-    [FlightMode.LOITER, FlightMode.OFFBOARD, FlightMode.TAKEOFF, FlightMode.LAND, FlightMode.RTL],
+    [Px4Mode.LOITER, Px4Mode.OFFBOARD, Px4Mode.TAKEOFF, Px4Mode.LAND, Px4Mode.RTL],
 )
 def test_every_mode_change_gets_two_acks_and_px4_custom_mode(autopilot_factory, gcs, mode):
     autopilot_factory(speedup=4.0)
@@ -57,12 +57,12 @@ def test_offboard_in_air_without_stream_is_rejected_and_mode_stays(autopilot_fac
     gcs.wait_ready()
     assert gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == [ACCEPTED]
     assert gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == [ACCEPTED]
-    assert until(lambda: ap.snapshot().mode == FlightMode.LOITER and -ap.snapshot().position_ned_m[2] > 2.0, 30)
+    assert until(lambda: ap.snapshot().mode == Px4Mode.LOITER and -ap.snapshot().position_ned_m[2] > 2.0, 30)
     acks = gcs.set_mode(6, 0, armed=True)
     assert acks == [ACCEPTED, TEMPORARILY_REJECTED]
     assert any("Switching to Offboard is currently not available" in t for t in gcs.texts + [m.text for m in [gcs.recv("STATUSTEXT", 1.0)] if m])
     time.sleep(0.5)
-    assert ap.snapshot().mode == FlightMode.LOITER
+    assert ap.snapshot().mode == Px4Mode.LOITER
 
 
 def test_offboard_on_ground_is_accepted_but_arming_is_refused(autopilot_factory, gcs):

@@ -1,4 +1,4 @@
-"""Backends that read the synthetic camera's ground truth (``sitl.camera.CameraFrame``).
+"""The synthetic camera's ground truth as perception reads it (``perception.types.SimulatedFrame``).
 
 Why: in simulation the "segmentation camera" and "depth camera" of a
 simulator replace Detectron2 and MiDaS, so the planner can be tested on
@@ -10,11 +10,15 @@ trees, as in the paper's scenario 1).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from perception.types import Detection
-from sitl.camera import CameraFrame
 from sitl.world import LABEL_KIND, Label
+
+if TYPE_CHECKING:  # sitl.camera's frames call in here
+    from sitl.camera import CameraFrame
 
 DEFAULT_DETECT_LABELS = (Label.CAR, Label.PERSON, Label.BARRIER)
 

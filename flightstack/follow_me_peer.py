@@ -32,8 +32,8 @@ import threading
 from collections import deque
 from dataclasses import dataclass
 
-from sitl.px4_modes import FlightMode
-from sitl.px4_params import (
+from flightstack.px4_modes import Px4Mode
+from flightstack.param_encoding import (
     MAV_PARAM_TYPE_INT32,
     MAV_PARAM_TYPE_REAL32,
     decode_param_value,
@@ -52,7 +52,7 @@ _PX4_AUTO_BASE_MODE = 1 | 4 | 8 | 16  # custom, auto, guided, stabilize: what PX
 _MAV_CMD_DO_SET_MODE = 176
 _MAV_RESULT_ACCEPTED, _MAV_RESULT_DENIED, _MAV_RESULT_UNSUPPORTED = 0, 2, 3
 _MAV_SEVERITY_WARNING, _MAV_SEVERITY_INFO = 4, 6
-_HOLD_MODES = (FlightMode.LOITER, FlightMode.POSCTL)
+_HOLD_MODES = (Px4Mode.LOITER, Px4Mode.POSCTL)
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ class FollowMePeer:
     def __init__(self, conn, config: FollowMePeerConfig | None = None) -> None:
         self.config = config or FollowMePeerConfig()
         self._conn = conn
-        self.mode = FlightMode.FOLLOW_TARGET  # the command follows from the start
+        self.mode = Px4Mode.FOLLOW_TARGET  # the command follows from the start
         self.armed = False  # set by the follow loop from the vehicle's telemetry
         self._last_heartbeat_s = -1e9
         self._requests: deque[str] = deque()
@@ -142,7 +142,7 @@ class FollowMePeer:
 
     def show_hold(self) -> None:
         """The session ended in Hold: say so in the next HEARTBEAT (senders stop sending)."""
-        self.mode = FlightMode.LOITER
+        self.mode = Px4Mode.LOITER
         self._last_heartbeat_s = -1e9
 
     # --- protocol ------------------------------------------------------------------------------
@@ -162,12 +162,12 @@ class FollowMePeer:
             base, main, sub = (_whole(getattr(msg, f"param{i}", None)) for i in (1, 2, 3))
             mode = None
             if None not in (base, main, sub) and base & _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                mode = FlightMode.from_main_sub(main, sub)
-            if mode == FlightMode.FOLLOW_TARGET or mode in _HOLD_MODES:
+                mode = Px4Mode.from_main_sub(main, sub)
+            if mode == Px4Mode.FOLLOW_TARGET or mode in _HOLD_MODES:
                 result = _MAV_RESULT_ACCEPTED
-                self.mode = FlightMode.FOLLOW_TARGET if mode == FlightMode.FOLLOW_TARGET else FlightMode.LOITER
+                self.mode = Px4Mode.FOLLOW_TARGET if mode == Px4Mode.FOLLOW_TARGET else Px4Mode.LOITER
                 with self._lock:
-                    self._requests.append(FOLLOW if mode == FlightMode.FOLLOW_TARGET else HOLD)
+                    self._requests.append(FOLLOW if mode == Px4Mode.FOLLOW_TARGET else HOLD)
                 self._last_heartbeat_s = -1e9  # show the new mode at once
             else:
                 result = _MAV_RESULT_DENIED

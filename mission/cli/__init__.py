@@ -1,7 +1,7 @@
 """The ``buddydrone`` command line: one entry point, one subcommand per job.
 
-Each subcommand lives beside the code it drives (``sitl/cli.py`` for the mock
-autopilot, ``mission/plan_cli.py`` for route planning, ...).  This module only
+Each subcommand lives beside the code it drives (``mission/cli/mock_autopilot.py`` for the mock
+autopilot, ``mission/cli/plan.py`` for route planning, ...).  This module only
 dispatches, and it imports a subcommand's module lazily so that ``buddydrone
 plan`` never pays for loading MAVSDK or OpenCV, and a broken optional extra
 cannot break unrelated commands.
@@ -48,12 +48,12 @@ class Subcommand:
 
 
 SUBCOMMANDS: tuple[Subcommand, ...] = (
-    Subcommand("simulate", "mission.simulate_cli", "a whole guided walk: OSM route, mock PX4, MAVSDK, MPC follower, camera"),
-    Subcommand("sitl", "sitl.cli", "run the PX4-faithful mock autopilot (MAVLink over UDP)"),
-    Subcommand("plan", "mission.plan_cli", "plan a walking route on OpenStreetMap and export it"),
-    Subcommand("follow", "controllers.follow_cli", "follow a FOLLOW_TARGET sender (phone/QGC) like PX4 Follow-Me, with the MPC follower"),
-    Subcommand("perceive", "perception.perceive_cli", "run the local planner on images, video or a camera"),
-    Subcommand("calibrate-depth", "perception.calibrate_cli", "fit relative-depth-to-metres calibration from a CSV"),
+    Subcommand("simulate", "mission.cli.simulate", "a whole guided walk: OSM route, mock PX4, MAVSDK, MPC follower, camera"),
+    Subcommand("sitl", "mission.cli.mock_autopilot", "run the PX4-faithful mock autopilot (MAVLink over UDP)"),
+    Subcommand("plan", "mission.cli.plan", "plan a walking route on OpenStreetMap and export it"),
+    Subcommand("follow", "mission.cli.follow", "follow a FOLLOW_TARGET sender (phone/QGC) like PX4 Follow-Me, with the MPC follower"),
+    Subcommand("perceive", "mission.cli.perceive", "run the local planner on images, video or a camera"),
+    Subcommand("calibrate-depth", "mission.cli.calibrate_depth", "fit relative-depth-to-metres calibration from a CSV"),
 )
 
 
@@ -109,11 +109,3 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"buddydrone {name}: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":  # pragma: no cover
-    # Run the canonical module, so that ``UserError`` raised by subcommands (imported
-    # from ``mission.cli``) is the same class this dispatcher catches.
-    from mission.cli import main as _canonical_main
-
-    sys.exit(_canonical_main())

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.autopilot_limits import read_autopilot_limits, with_autopilot_gains
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from controllers.follower import FOLLOW, Follower, FollowerConfig, VehicleKinematics
 from mission.cues import RouteTracker, turn_by_turn
 from mission.errors import MissionError

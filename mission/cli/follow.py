@@ -2,7 +2,7 @@
 
 It listens for FOLLOW_TARGET (the message QGroundControl's and MAVSDK's follow-me
 send) on its own MAVLink endpoint, which answers the sender as PX4 would
-(``controllers.follow_me_peer``: HEARTBEAT in AUTO.FOLLOW_TARGET, so those senders
+(``flightstack.follow_me_peer``: HEARTBEAT in AUTO.FOLLOW_TARGET, so those senders
 send at all; their Hold request pauses the following, a Follow-Me request resumes
 it), takes off if the vehicle is on the ground, and flies the follower (band target, MPC, Ruckig) through a
 ``flightstack`` offboard session at 50 Hz.  Target lost for ``--lost-timeout-s``
@@ -67,7 +67,7 @@ def _check(args: argparse.Namespace) -> None:
         raise UserError(f"--target-sysid must be within [1, 254], got {args.target_sysid}", 2)
     if not (math.isfinite(args.angle_deg) and -360.0 <= args.angle_deg <= 360.0):
         raise UserError(f"--angle-deg must be within [-360, 360], got {args.angle_deg}", 2)
-    from controllers.follow_target import to_pymavlink_url
+    from flightstack.follow_target import to_pymavlink_url
 
     try:
         to_pymavlink_url(args.target)
@@ -96,7 +96,7 @@ def _figures(rows: list[tuple], target_d: float, target_h: float, period_s: floa
     three times measures the estimator, not the flight; the acceleration
     setpoints also carry the drag feed-forward, which is thrust, not motion).
     """
-    from controllers.evaluation import behind_angle_deg, yaw_error_deg
+    from controllers.follow_quality import behind_angle_deg, yaw_error_deg
 
     following = np.array([r[6] for r in rows], dtype=bool)
     if following.sum() < 10:
@@ -167,8 +167,8 @@ async def _leave_holding(vehicle) -> None:
 
 async def _follow(args: argparse.Namespace) -> int:
     from controllers.autopilot_limits import with_autopilot_gains
-    from controllers.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
-    from controllers.follow_target import FollowTargetReceiver
+    from flightstack.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
+    from flightstack.follow_target import FollowTargetReceiver
     from controllers.follower import (
         STOP,
         VIP_LOST,

@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     from tqdm import tqdm
 
-    from controllers.camera import CameraModel
+    from perception.camera import CameraModel
     from perception.annotate import annotate
     from perception.detectors.base import ModelFileMissing
     from perception.depth.calibration import CalibrationError

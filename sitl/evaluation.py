@@ -35,10 +35,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.camera import CameraModel
+from perception.camera import CameraModel
 from controllers.follower import Follower, FollowerConfig, VehicleKinematics
 from controllers.geometry import derive_band
 from controllers.smoothing import MotionLimits
+from controllers.follow_quality import behind_angle_deg, yaw_error_deg
 from controllers.vip_estimator import VipEstimator
 
 __all__ = [
@@ -293,27 +294,6 @@ def log_from_truth(name: str, truth: list, target_distance_m: float, target_heig
                   drone_a=np.full((len(truth), 3), np.nan), drone_yaw=np.array([s.drone_yaw_rad for s in truth]),
                   vip_p=np.array([s.vip_position_ned_m for s in truth]), vip_v=np.array([s.vip_velocity_ned_m_s for s in truth]),
                   vip_heading=np.array([s.vip_heading_rad for s in truth]), vip_leg=[s.vip_leg for s in truth])
-
-
-def behind_angle_deg(drone_ned_m: np.ndarray, vip_ned_m: np.ndarray, vip_heading_rad: np.ndarray) -> np.ndarray:
-    """Per sample, the angle (deg, 0..180) between "VIP -> drone" and directly behind the VIP.
-
-    One definition for the simulated runs and ``buddydrone follow``'s report, so the two
-    are judged alike (and as PX4 Follow-Me's table is)."""
-    rel = np.asarray(drone_ned_m)[:, :2] - np.asarray(vip_ned_m)[:, :2]
-    behind = -np.stack([np.cos(vip_heading_rad), np.sin(vip_heading_rad)], axis=1)
-    return np.abs(np.degrees(np.arctan2(behind[:, 0] * rel[:, 1] - behind[:, 1] * rel[:, 0], np.sum(behind * rel, axis=1))))
-
-
-def yaw_error_deg(drone_ned_m: np.ndarray, vip_ned_m: np.ndarray, drone_yaw_rad: np.ndarray) -> np.ndarray:
-    """Per sample, how far (deg, 0..180) the drone's yaw is off the bearing to the VIP."""
-    rel = np.asarray(drone_ned_m)[:, :2] - np.asarray(vip_ned_m)[:, :2]
-    bearing = np.degrees(np.arctan2(-rel[:, 1], -rel[:, 0]))
-    return np.abs(_wrap_deg(np.degrees(drone_yaw_rad) - bearing))
-
-
-def _wrap_deg(x: np.ndarray) -> np.ndarray:
-    return (x + 180.0) % 360.0 - 180.0
 
 
 def follow_metrics(log: RunLog, legs: list, settle_s: float = 10.0, camera: CameraModel | None = None,

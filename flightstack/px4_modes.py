@@ -33,7 +33,7 @@ class AutoSubMode(enum.IntEnum):
     VTOL_TAKEOFF = 10
 
 
-class FlightMode(enum.Enum):
+class Px4Mode(enum.Enum):
     """The modes the mock flies, with (main, sub) as PX4 encodes them."""
 
     MANUAL = (MainMode.MANUAL, 0)
@@ -68,7 +68,7 @@ class FlightMode(enum.Enum):
         return self.value[0] == MainMode.AUTO
 
     @classmethod
-    def from_main_sub(cls, main: int, sub: int) -> "FlightMode | None":
+    def from_main_sub(cls, main: int, sub: int) -> "Px4Mode | None":
         """Decode DO_SET_MODE's param2/param3; ``None`` for a mode PX4 would not know."""
         main, sub = int(main), int(sub)
         if main == MainMode.AUTO and sub == 0:
@@ -80,7 +80,7 @@ class FlightMode(enum.Enum):
         return None
 
     @classmethod
-    def from_custom_mode(cls, custom_mode: int) -> "FlightMode | None":
+    def from_custom_mode(cls, custom_mode: int) -> "Px4Mode | None":
         return cls.from_main_sub((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
 
 
@@ -95,16 +95,16 @@ MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 
-def base_mode_for(mode: FlightMode, armed: bool) -> int:
+def base_mode_for(mode: Px4Mode, armed: bool) -> int:
     """base_mode as PX4 sends it: AUTO.LOITER disarmed gives 29, as recorded on SIH."""
     flags = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    if mode in (FlightMode.MANUAL, FlightMode.ACRO, FlightMode.STABILIZED, FlightMode.ALTCTL, FlightMode.POSCTL):
+    if mode in (Px4Mode.MANUAL, Px4Mode.ACRO, Px4Mode.STABILIZED, Px4Mode.ALTCTL, Px4Mode.POSCTL):
         flags |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-    if mode in (FlightMode.STABILIZED, FlightMode.ALTCTL, FlightMode.POSCTL) or mode.is_auto or mode == FlightMode.OFFBOARD:
+    if mode in (Px4Mode.STABILIZED, Px4Mode.ALTCTL, Px4Mode.POSCTL) or mode.is_auto or mode == Px4Mode.OFFBOARD:
         flags |= MAV_MODE_FLAG_STABILIZE_ENABLED
-    if mode == FlightMode.POSCTL or mode.is_auto or mode == FlightMode.OFFBOARD:
+    if mode == Px4Mode.POSCTL or mode.is_auto or mode == Px4Mode.OFFBOARD:
         flags |= MAV_MODE_FLAG_GUIDED_ENABLED
-    if mode.is_auto or mode == FlightMode.OFFBOARD:
+    if mode.is_auto or mode == Px4Mode.OFFBOARD:
         flags |= MAV_MODE_FLAG_AUTO_ENABLED
     if armed:
         flags |= MAV_MODE_FLAG_SAFETY_ARMED

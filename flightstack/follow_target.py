@@ -19,7 +19,7 @@ handed over late if not (a target standing perfectly still, as a simulator's
 does).
 The same thread answers the sender as the vehicle would (HEARTBEAT in
 AUTO.FOLLOW_TARGET, mode commands, FLW_TGT_* parameters:
-``controllers.follow_me_peer``), without which MAVSDK's follow_me and
+``flightstack.follow_me_peer``), without which MAVSDK's follow_me and
 QGroundControl never send a fix.
 """
 
@@ -32,11 +32,11 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
-from controllers.follow_me_peer import FollowMePeer, FollowMePeerConfig
+from flightstack.follow_me_peer import FollowMePeer, FollowMePeerConfig
 
 __all__ = ["FollowTargetReceiver", "TargetFix", "to_pymavlink_url"]
 
-log = logging.getLogger("controllers.follow_target")
+log = logging.getLogger("flightstack.follow_target")
 
 # FOLLOW_TARGET.est_capabilities bits (MAVLink common.xml)
 CAP_POS, CAP_VEL = 1, 2

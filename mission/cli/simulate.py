@@ -2,7 +2,7 @@
 
 Bundled OSM map, mock PX4 autopilot over real MAVLink/UDP, MAVSDK offboard,
 the MPC follower, the synthetic camera and the local planner: see
-``mission.guided_walk``.  Prints the cues and a summary, writes walk.json,
+``sitl.guided_walk``.  Prints the cues and a summary, writes walk.json,
 walk.png and a few annotated frames into ``--out``.
 """
 
@@ -18,8 +18,8 @@ from mission.cli import UserError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from mission.guided_walk import DEFAULT_DESTINATION, DEFAULT_START
-    from mission.plan_cli import parse_lat_lon as _lat_lon
+    from sitl.guided_walk import DEFAULT_DESTINATION, DEFAULT_START
+    from mission.cli.plan import parse_lat_lon as _lat_lon
 
     parser.add_argument("--from", dest="start", type=_lat_lon, default=DEFAULT_START, metavar="LAT,LON",
                         help=f"where the VIP starts (default {DEFAULT_START[0]},{DEFAULT_START[1]}, Aberdeen)")
@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from mission.errors import MissionError
-    from mission.guided_walk import GuidedWalk, GuidedWalkConfig
+    from sitl.guided_walk import GuidedWalk, GuidedWalkConfig
 
     try:
         config = GuidedWalkConfig(start=args.start, destination=args.destination, closures=tuple(args.block),
@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     route_mavsdk_logs()
     if args.verbose == 0:
         logging.getLogger("sitl").setLevel(logging.WARNING)
-        logging.getLogger("mission.guided_walk").setLevel(logging.WARNING)
+        logging.getLogger("sitl.guided_walk").setLevel(logging.WARNING)
     bar = tqdm(total=100, unit="%", desc="walking", bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f}% [{elapsed}]", mininterval=0.5)
 
     def progress(fraction: float) -> None:
