@@ -38,8 +38,8 @@ Requirements (rows of the band, names used in reports):
     the ground ``near_ground_ahead_m`` ahead of the VIP (where the next steps
     land) above the bottom edge.
 ``far_width_in_view`` / ``near_width_in_view``
-    the free width ``w`` the VIP needs, centred on the path, inside the
-    horizontal field of view at those two ground points (camera depth
+    the free width ``w`` the VIP needs plus ``view_side_margin_m`` each side,
+    centred on the path, inside the horizontal field of view at those two ground points (camera depth
     ``z = x cos θ + Δ sin θ``, half width ``w/2 <= z tan(hfov_eff/2)``).
 ``d_min_safe`` / ``d_max_safe`` / ``clearance_above_head`` / ``max_height``
     the paper's safety bounds 1 m <= d <= 10 m and ours on height.
@@ -68,6 +68,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from perception.camera import CameraModel
+from perception.vip_model import PAPER_T_DETECT_S, VipModel
 
 __all__ = [
     "PAPER_T_DETECT_S",
@@ -78,51 +79,9 @@ __all__ = [
     "TargetPoint",
     "VipModel",
     "derive_band",
-    "lookahead_distance_m",
     "paper_segment",
     "plot_band",
 ]
-
-#: Detection latency from the paper's DNN table (90th percentile, RTX 3060),
-#: summed as if the four models ran one after another on a frame
-#: (VIP YOLOv8 10 ms + obstacle YOLOv8 27 ms + Detectron2 108 ms + MiDaS 16 ms).
-#: The sum is the conservative choice; run concurrently the slowest, 108 ms, applies.
-PAPER_T_DETECT_S: float = (10.0 + 27.0 + 108.0 + 16.0) / 1000.0
-
-
-@dataclass(frozen=True)
-class VipModel:
-    """The person being guided: their height and walking behaviour.
-
-    ``t_react_s`` is the human reaction time of eq. 2 (longer for visually
-    impaired people, the paper cites ~1.5 s); ``t_detect_s`` the perception
-    latency.  ``free_width_m`` is the paper's w.
-    """
-
-    height_m: float = 1.7
-    walking_speed_m_s: float = 1.2
-    t_detect_s: float = PAPER_T_DETECT_S
-    t_react_s: float = 1.5
-    buffer_fraction: float = 0.05
-    free_width_m: float = 2.0
-
-    def __post_init__(self) -> None:
-        for name in ("height_m", "t_detect_s", "t_react_s", "free_width_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"VipModel.{name} must be a positive finite number, got {value!r}")
-        if not (math.isfinite(self.walking_speed_m_s) and 0.0 <= self.walking_speed_m_s <= 5.0):
-            raise ValueError(f"walking_speed_m_s must be in [0, 5] m/s, got {self.walking_speed_m_s!r}")
-        if not (math.isfinite(self.buffer_fraction) and 0.0 <= self.buffer_fraction <= 1.0):
-            raise ValueError(f"buffer_fraction must be in [0, 1], got {self.buffer_fraction!r}")
-
-
-def lookahead_distance_m(vip: VipModel, walking_speed_m_s: float | None = None) -> float:
-    """d' + d_buffer of eq. 2: ground ahead of the VIP that must be seen, metres."""
-    speed = vip.walking_speed_m_s if walking_speed_m_s is None else float(walking_speed_m_s)
-    d_prime = speed * (vip.t_detect_s + vip.t_react_s)
-    return d_prime * (1.0 + vip.buffer_fraction)
-
 
 @dataclass(frozen=True)
 class BandConfig:
@@ -135,6 +94,9 @@ class BandConfig:
     body_fraction: float = 2.0 / 3.0
     near_ground_ahead_m: float = 1.0
     margin_px: float = 16.0
+    #: Kept in view beside the width w the VIP needs (``VipModel.required_width_m``), each side:
+    #: an obstacle entering the corridor is seen before it is in the way.  0.8 + 2 x 0.6 = 2.0 m.
+    view_side_margin_m: float = 0.6
 
     def __post_init__(self) -> None:
         if not 0.0 < self.d_min_safe_m < self.d_max_safe_m:
@@ -143,6 +105,8 @@ class BandConfig:
             raise ValueError("body_fraction must be in (0, 1]")
         if self.margin_px < 0.0:
             raise ValueError("margin_px must be >= 0")
+        if not (math.isfinite(self.view_side_margin_m) and self.view_side_margin_m >= 0.0):
+            raise ValueError("view_side_margin_m must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -278,9 +242,9 @@ def derive_band(
     cos_t, sin_t = math.cos(math.radians(camera.pitch_down_deg)), math.sin(math.radians(camera.pitch_down_deg))
     o_fwd, _o_right, o_down = camera.offset_body_m
     hh = vip.height_m
-    look = lookahead_distance_m(vip, walking_speed_m_s)
+    look = vip.lookahead_m(walking_speed_m_s)
     near = config.near_ground_ahead_m
-    half_w = vip.free_width_m / 2.0
+    half_w = vip.required_width_m / 2.0 + config.view_side_margin_m
 
     # In camera terms: x_c = d - o_fwd + ahead, drop = h' - o_down + below_head.
     # "drop >= x_c t" -> t d - h' <= t (o_fwd - ahead) - o_down + below_head

@@ -23,13 +23,14 @@ import numpy as np
 from mission.errors import InvalidCoordinateError, NoRouteError, PointOffMapError
 from mission.geodesy import check_lat_lon, signed_turn_deg
 from mission.network import SnappedPoint, WalkNetwork
+from perception.vip_model import VipModel
 from mission.search import CsrSearchGraph, SearchResult
 from mission.walkability import CostModel, is_major_road, turn_penalty_m, way_factor
 
 ALGORITHMS = ("dijkstra", "astar")
 DEFAULT_MAX_SNAP_DISTANCE_M = 50.0
-DEFAULT_WALKING_SPEED_M_S = 1.0
-"""A guided visually impaired walker is slower than the usual 1.3-1.4 m/s."""
+DEFAULT_WALKING_SPEED_M_S = VipModel().walking_speed_m_s
+"""The VIP model's nominal speed (perception.vip_model): the time estimate assumes the pace the band is built for."""
 
 
 @dataclass(frozen=True)

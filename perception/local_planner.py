@@ -33,6 +33,7 @@ import numpy as np
 from perception.camera import CameraModel
 from perception.smoothing import DecisionSmoother
 from perception.tracking import ApproachRateEstimator
+from perception.vip_model import VipModel
 from perception.types import Detection, Heading, Level, LocalDecision, Observation, ObstacleAssessment, RoadEdge
 
 
@@ -40,19 +41,17 @@ from perception.types import Detection, Heading, Level, LocalDecision, Observati
 class PlannerConfig:
     """Tunables of the local planner (units in the names).
 
-    The safety distance d' follows the paper's Eq. 2,
-    ``d' = walking_speed * (t_detect + t_react)``, plus ``d_buffer = 0.05 d'``.
-    Obstacles nearer than d' to the VIP are *danger*, nearer than
-    ``warning_factor * d'`` *warning*; those at most d' ahead of the VIP
-    (and not more than ``behind_tolerance_m`` behind) enter Algorithm 2.
+    The VIP (h'', x, t_detect, t_react, w) is ``vip``, the one model the band
+    reads too.  The danger zone is the paper's Eq. 2 distance plus its buffer,
+    ``d' + d_buffer`` (:meth:`VipModel.lookahead_m`): obstacles nearer than that
+    to the VIP are *danger*, nearer than ``warning_factor`` times it *warning*;
+    those at most that far ahead of the VIP (and not more than
+    ``behind_tolerance_m`` behind) enter Algorithm 2.  Partitions narrower than
+    the VIP's w are rejected.
     """
 
     n_partitions: int = 3
-    vip_required_width_m: float = 0.8
-    walking_speed_m_s: float = 1.2
-    t_detect_s: float = 0.3
-    t_react_s: float = 2.0
-    buffer_fraction: float = 0.05
+    vip: VipModel = field(default_factory=VipModel)
     warning_factor: float = 4.0
     behind_tolerance_m: float = 0.5
     obstacle_min_height_m: float = 0.15
@@ -66,7 +65,7 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         if self.n_partitions < 1 or self.n_partitions % 2 == 0:
             raise ValueError(f"n_partitions must be a positive odd number, got {self.n_partitions}")
-        for name in ("vip_required_width_m", "walking_speed_m_s", "depth_clip_m", "road_edge_box_m"):
+        for name in ("depth_clip_m", "road_edge_box_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive and finite, got {value}")
@@ -74,14 +73,13 @@ class PlannerConfig:
             raise ValueError("hysteresis_frames must be >= 1")
 
     @property
-    def safety_distance_m(self) -> float:
-        """d' + d_buffer (paper Eq. 2)."""
-        d_prime = self.walking_speed_m_s * (self.t_detect_s + self.t_react_s)
-        return d_prime * (1.0 + self.buffer_fraction)
+    def danger_distance_m(self) -> float:
+        """d' + d_buffer (paper Eq. 2) at the VIP's nominal speed, metres."""
+        return self.vip.lookahead_m()
 
     @property
     def warning_distance_m(self) -> float:
-        return self.warning_factor * self.safety_distance_m
+        return self.warning_factor * self.danger_distance_m
 
 
 # --- geometry helpers ---------------------------------------------------------------
@@ -233,7 +231,7 @@ def assess_obstacles(obs: Observation, vip: VipReference, config: PlannerConfig)
         distance, ahead, depth = obstacle_geometry(obs, det, vip, config.obstacle_min_height_m)
         if ahead < -config.behind_tolerance_m:
             level = Level.CLEAR  # behind the VIP
-        elif distance <= config.safety_distance_m:
+        elif distance <= config.danger_distance_m:
             level = Level.DANGER
         elif distance <= config.warning_distance_m:
             level = Level.WARNING
@@ -367,9 +365,9 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
 
     assessed = assess_obstacles(obs, vip, config)
     # Algorithm 2 looks at "objects within d'": the strip from beside the VIP to d' ahead.
-    within = [(a, d) for a, d in assessed if -config.behind_tolerance_m <= a.ahead_m <= config.safety_distance_m]
+    within = [(a, d) for a, d in assessed if -config.behind_tolerance_m <= a.ahead_m <= config.danger_distance_m]
     intervals = [(a.detection.box[0], a.detection.box[2], d) for a, d in within]
-    default_depth = vip.depth_m if math.isfinite(vip.depth_m) else config.safety_distance_m
+    default_depth = vip.depth_m if math.isfinite(vip.depth_m) else config.danger_distance_m
     free = free_space_widths(intervals, bounds, cam.fx, default_depth)
 
     if obs.depth_m is not None:
@@ -387,8 +385,8 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
     heading: Heading | None = None
     for j in order:
         name = heading_name(j, config.n_partitions)
-        if free.occupied[j] and free.widths_m[j] < config.vip_required_width_m:
-            reasons.append(f"{name}: free width {free.widths_m[j]:.2f} m < {config.vip_required_width_m:.2f} m needed, rejected")
+        if free.occupied[j] and free.widths_m[j] < config.vip.required_width_m:
+            reasons.append(f"{name}: free width {free.widths_m[j]:.2f} m < {config.vip.required_width_m:.2f} m needed, rejected")
             continue
         target = free.best_gap_px[j] or bounds[j]
         heading = Heading(j, config.n_partitions, _bearing_rad(cam, target, vip, config), name, free.widths_m[j])
@@ -457,10 +455,10 @@ def _without_garbage(obs: Observation, reasons: list[str]) -> Observation:
 
 def _bearing_rad(cam: CameraModel, target_px: tuple[float, float], vip: VipReference, config: PlannerConfig) -> float:
     """Angle from straight ahead to the middle of the chosen free span, d' ahead of the VIP."""
-    z = vip.depth_m if math.isfinite(vip.depth_m) else config.safety_distance_m
+    z = vip.depth_m if math.isfinite(vip.depth_m) else config.danger_distance_m
     lateral_target = (0.5 * (target_px[0] + target_px[1]) - cam.cx) * z / cam.fx
     lateral_vip = (vip.pixel[0] - cam.cx) * z / cam.fx
-    return math.atan2(lateral_target - lateral_vip, config.safety_distance_m)
+    return math.atan2(lateral_target - lateral_vip, config.danger_distance_m)
 
 
 class LocalPlanner:

@@ -17,10 +17,11 @@ import numpy as np
 from perception.camera import CameraModel
 from perception.local_planner import pixel_rays_world
 from perception.types import Detection
+from perception.vip_model import VipModel
 
 
 def vip_body_from_vest(vest: Detection, camera: CameraModel | None = None, drone_position_ned_m: np.ndarray | None = None,
-                       drone_yaw_rad: float = 0.0, vest_height_m: float = 1.15, vip_height_m: float = 1.72,
+                       drone_yaw_rad: float = 0.0, vest_height_m: float = 1.15, vip_height_m: float = VipModel().height_m,
                        body_radius_m: float = 0.2) -> Detection:
     """The VIP detection with its box grown from the vest to head-to-feet; mask kept (vest pixels)."""
     x1, y1, x2, y2 = vest.box

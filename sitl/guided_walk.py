@@ -32,6 +32,7 @@ import numpy as np
 from controllers.autopilot_limits import read_autopilot_limits, with_autopilot_gains
 from perception.camera import CameraModel
 from controllers.follower import FOLLOW, Follower, FollowerConfig, VehicleKinematics
+from perception.vip_model import VipModel
 from mission.cues import RouteTracker, turn_by_turn
 from mission.errors import MissionError
 from mission.geodesy import LocalFrame
@@ -70,7 +71,7 @@ class GuidedWalkConfig:
     start: tuple[float, float] = DEFAULT_START
     destination: tuple[float, float] = DEFAULT_DESTINATION
     closures: tuple[tuple[float, float], ...] = ()  # points where the way is shut (lat, lon)
-    walking_speed_m_s: float = 1.2
+    vip: VipModel = field(default_factory=VipModel)  # the guided person: walker, band and planner alike
     speedup: float = 2.0
     instance: int = 0
     seed: int = 0
@@ -162,6 +163,7 @@ class GuidedWalk:
     async def run(self, progress: Callable[[float], None] | None = None) -> WalkReport:
         from flightstack import Geofence, OffboardSessionEnded, SetpointRejected, Vehicle
         from perception.annotate import annotate
+        from perception.local_planner import PlannerConfig
         from perception.pipeline import PerceptionPipeline, PipelineConfig
         from sitl import MockAutopilot, SitlConfig
         from sitl.route_scene import RouteScene
@@ -170,12 +172,12 @@ class GuidedWalk:
         cfg = self.config
         camera = CameraModel()
         # A little inside flightstack's default speed fence (5 m/s), so the stream never hits it.
-        follower_cfg = FollowerConfig(camera=camera, max_speed_xy_m_s=4.0)  # flown once the autopilot's limits are read
-        pipeline = PerceptionPipeline(PipelineConfig(tracker="none"), camera=camera)
+        follower_cfg = FollowerConfig(camera=camera, vip=cfg.vip, max_speed_xy_m_s=4.0)  # flown once the autopilot's limits are read
+        pipeline = PerceptionPipeline(PipelineConfig(tracker="none", planner=PlannerConfig(vip=cfg.vip)), camera=camera)
         path = self._path_ne(self.route)
         closures_ne = [tuple(self.frame.to_ned(lat, lon)[:2]) for lat, lon in cfg.closures]
         scene = RouteScene(path, camera, seed=cfg.seed, closures_ne_m=closures_ne, obstacles_per_100_m=cfg.obstacles_per_100_m)
-        walker = RouteWalker(path, cfg.walking_speed_m_s)
+        walker = RouteWalker(path, cfg.vip.walking_speed_m_s)
         tracker = RouteTracker(self.route, turn_by_turn(self.route))
         report = WalkReport(False, self.route.length_m, 0.0, 0.0, 0)
         report.routes_ne_m.append([tuple(p) for p in path])
@@ -273,7 +275,7 @@ class GuidedWalk:
                         next_perception = t + 1.0 / cfg.perception_rate_hz
                         distances.append(float(np.hypot(*(pos[:2] - vip.position_ned_m[:2]))))
                         heights.append(float(-pos[2]))
-                        uv, _z = camera.project(np.array([[vip.position_ned_m[0], vip.position_ned_m[1], -1.7],
+                        uv, _z = camera.project(np.array([[vip.position_ned_m[0], vip.position_ned_m[1], -cfg.vip.height_m],
                                                           [vip.position_ned_m[0], vip.position_ned_m[1], -0.6]]), pos, state.yaw_rad)
                         in_image.append(bool(camera.in_image(uv).all()))
                         # Render and perceive in a worker thread: numpy releases the GIL, and the event

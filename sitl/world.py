@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from perception.vip_model import VipModel
+
 
 class Label(enum.IntEnum):
     """Semantic class of a pixel, as a segmentation camera reports it."""
@@ -204,7 +206,7 @@ def pedestrian(north_m: float, east_m: float, shirt: Material = SHIRT_COLOURS[0]
     return SceneObject(Label.PERSON, [legs, torso, head], name)
 
 
-def vip(north_m: float, east_m: float, height_m: float = 1.72) -> SceneObject:
+def vip(north_m: float, east_m: float, height_m: float = VipModel().height_m) -> SceneObject:
     """The visually impaired pedestrian in a fluorescent hazard vest."""
     obj = pedestrian(north_m, east_m, VEST_YELLOW, height_m, name="vip")
     obj.label = Label.VIP

@@ -18,6 +18,7 @@ from typing import Any
 from mission.cli import UserError
 from mission.errors import InvalidCoordinateError, MapLoadError, MissionError, NoRouteError, PointOffMapError
 from mission.geodesy import check_lat_lon
+from perception.vip_model import VipModel
 
 DEMO_START = (57.147814, -2.102293)
 """Schoolhill, Aberdeen (on the embedded map)."""
@@ -109,7 +110,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--spacing", type=_positive, default=10.0, metavar="M", help="waypoint spacing (m)")
     parser.add_argument("--altitude", type=_positive, default=4.0, metavar="M", help="flight altitude above home for the mission (m)")
     parser.add_argument("--rtl", action="store_true", help="end the mission with RETURN_TO_LAUNCH")
-    parser.add_argument("--walking-speed", type=_positive, default=1.0, metavar="M_S", help="walking speed for the time estimate (m/s)")
+    parser.add_argument("--walking-speed", type=_positive, default=VipModel().walking_speed_m_s, metavar="M_S",
+                        help="walking speed for the time estimate, m/s (default: the VIP model's %(default)g)")
     parser.add_argument("--out", type=Path, metavar="FILE.geojson", help="write the route, waypoints, cues and closures as GeoJSON")
     parser.add_argument("--plan", type=Path, metavar="FILE.plan", help="write a QGroundControl mission plan")
     parser.add_argument("--gpx", type=Path, metavar="FILE.gpx", help="write a GPX route and track")

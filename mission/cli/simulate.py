@@ -18,6 +18,7 @@ from mission.cli import UserError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from perception.vip_model import VipModel
     from sitl.guided_walk import DEFAULT_DESTINATION, DEFAULT_START
     from mission.cli.plan import parse_lat_lon as _lat_lon
 
@@ -28,7 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--block", type=_lat_lon, action="append", default=[], metavar="LAT,LON",
                         help="a closure on the way (barriers the camera sees; the drone re-plans); repeatable")
     parser.add_argument("--speedup", type=float, default=2.0, help="simulated time runs K times faster (default 2; above ~4 the 2-core CPU starts to lag the control loop)")
-    parser.add_argument("--walking-speed", type=float, default=1.2, help="VIP walking speed, m/s (default 1.2)")
+    parser.add_argument("--walking-speed", type=float, default=VipModel().walking_speed_m_s,
+                        help="the VIP's walking speed, m/s: the simulated walker, the band's look-ahead and the planner's danger zone (default %(default)g)")
     parser.add_argument("--seed", type=int, default=0, help="seed for obstacles, noise and wind")
     parser.add_argument("--instance", type=int, default=0, help="mock autopilot instance (ports 14540+N)")
     parser.add_argument("--out", type=Path, default=Path("buddydrone-walk"), help="output folder (default ./buddydrone-walk)")
@@ -38,11 +40,12 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from mission.errors import MissionError
+    from perception.vip_model import VipModel
     from sitl.guided_walk import GuidedWalk, GuidedWalkConfig
 
     try:
         config = GuidedWalkConfig(start=args.start, destination=args.destination, closures=tuple(args.block),
-                                  walking_speed_m_s=args.walking_speed, speedup=args.speedup, seed=args.seed,
+                                  vip=VipModel(walking_speed_m_s=args.walking_speed), speedup=args.speedup, seed=args.seed,
                                   instance=args.instance, out_dir=args.out)
         walk = GuidedWalk(config)
     except (MissionError, ValueError) as exc:

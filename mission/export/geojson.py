@@ -14,7 +14,7 @@ from typing import Any
 from mission.cues import Cue
 from mission.network import WalkNetwork
 from mission.osm_map import OSM_ATTRIBUTION, OSM_LICENCE
-from mission.routing import Route
+from mission.routing import DEFAULT_WALKING_SPEED_M_S, Route
 from mission.waypoints import Waypoints
 
 
@@ -29,7 +29,7 @@ def route_geojson(
     cues: list[Cue] | None = None,
     network: WalkNetwork | None = None,
     original_route: Route | None = None,
-    walking_speed_m_s: float = 1.0,
+    walking_speed_m_s: float = DEFAULT_WALKING_SPEED_M_S,
 ) -> dict[str, Any]:
     """A FeatureCollection: the route, optional waypoints/cues, blocked edges (needs ``network``) and the original route."""
     features: list[dict[str, Any]] = [{

@@ -13,7 +13,6 @@ from controllers.geometry import (
     BandConfig,
     VipModel,
     derive_band,
-    lookahead_distance_m,
     paper_segment,
     plot_band,
 )
@@ -27,12 +26,12 @@ def _visible_by_projection(cam: CameraModel, vip: VipModel, cfg: BandConfig, d: 
     """Place the vehicle d behind a VIP walking north at the origin, facing it, and project."""
     hh = vip.height_m
     drone = np.array([-d, 0.0, -(hh + hp)])
-    look = lookahead_distance_m(vip)
+    look = vip.lookahead_m()
     head = [0.0, 0.0, -hh]
     body = [0.0, 0.0, -hh * (1.0 - cfg.body_fraction)]
     far = [look, 0.0, 0.0]
     near = [cfg.near_ground_ahead_m, 0.0, 0.0]
-    w = vip.free_width_m / 2.0
+    w = vip.required_width_m / 2.0 + cfg.view_side_margin_m
     widths = [[look, -w, 0.0], [look, w, 0.0], [cfg.near_ground_ahead_m, -w, 0.0], [cfg.near_ground_ahead_m, w, 0.0]]
     uv, z = cam.project(np.array([head, body, far, near, *widths]), drone, 0.0)
     return bool(np.all(z > 0) and np.all(cam.in_image(uv, margin_px=cfg.margin_px)))
@@ -61,8 +60,17 @@ def test_band_matches_projection_of_head_body_and_ground(pitch_deg, offset):
 def test_lookahead_follows_eq2_with_the_papers_timings():
     assert PAPER_T_DETECT_S == pytest.approx(0.161)
     d_prime = 1.2 * (0.161 + 1.5)
-    assert lookahead_distance_m(VIP) == pytest.approx(d_prime * 1.05)
-    assert lookahead_distance_m(VIP, walking_speed_m_s=0.0) == 0.0
+    assert VIP.safety_distance_m() == pytest.approx(d_prime)
+    assert VIP.lookahead_m() == pytest.approx(d_prime * 1.05)
+    assert VIP.lookahead_m(walking_speed_m_s=0.0) == 0.0
+
+
+def test_the_band_keeps_the_planners_whole_danger_zone_in_view():
+    # One VIP model: the ground the band keeps in view ahead is the planner's danger distance.
+    from perception.local_planner import PlannerConfig
+
+    assert derive_band(CameraModel()).lookahead_m == pytest.approx(PlannerConfig().danger_distance_m)
+    assert BandConfig().view_side_margin_m * 2 + VipModel().required_width_m == pytest.approx(2.0)
 
 
 def test_target_point_has_the_largest_margin_and_sees_everything():

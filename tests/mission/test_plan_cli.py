@@ -25,7 +25,7 @@ def test_no_arguments_plans_the_demo_route(capsys):
     out = capsys.readouterr().out
     assert "Demo route on embedded Aberdeen city centre map" in out
     assert "Turn left onto Gallowgate" in out
-    assert "turns" in out and "min at 1 m/s" in out
+    assert "turns" in out and "min at 1.2 m/s" in out
     assert "© OpenStreetMap contributors" in out
 
 

@@ -1,0 +1,83 @@
+"""The paper's model of the person being guided (the VIP), defined once.
+
+Why one module: the camera-geometry band (``controllers.geometry``), the local
+planner's danger zone (``perception.local_planner``), the simulated walker and
+the command line's ``--walking-speed`` all need the same h'', x, t_detect,
+t_react, w and d'.  When each kept its own copy they disagreed: the band
+guaranteed 2.09 m of view ahead of the VIP while the planner's danger zone
+reached 2.90 m, so an obstacle could be "danger" before the drone was required
+to see it.  With one model the band always keeps the planner's whole safety
+distance in view.
+
+It lives in perception (the lowest layer that needs it: controllers and mission
+sit above and read it here).
+
+Symbols (paper, Section III; ../shared/DESIGN.md):
+
+========================  ======  ====================================================
+field                     paper   meaning
+========================  ======  ====================================================
+``height_m``              h''     the VIP's height (the band keeps their head in view)
+``walking_speed_m_s``     x       nominal walking speed in eq. 2 (routes' time too)
+``t_detect_s``            t_det   camera frame to obstacle identified
+``t_react_s``             t_rea   cue heard to the VIP reacting
+``buffer_fraction``               d_buffer = buffer_fraction * d' (paper: 0.05)
+``required_width_m``      w       free lateral width the VIP needs to pass
+========================  ======  ====================================================
+
+d' = x (t_detect + t_react) (eq. 2): :meth:`VipModel.safety_distance_m`;
+d' + d_buffer, the ground ahead the drone must see: :meth:`VipModel.lookahead_m`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["PAPER_T_DETECT_S", "VIP_REACTION_TIME_S", "VipModel"]
+
+#: Detection latency from the paper's DNN table (90th percentile, RTX 3060),
+#: summed as if the four models ran one after another on a frame
+#: (VIP YOLOv8 10 ms + obstacle YOLOv8 27 ms + Detectron2 108 ms + MiDaS 16 ms).
+#: The sum is the conservative choice; run concurrently the slowest, 108 ms, applies.
+#: On this project's CPU pipeline the default frame takes 26 ms (bench/perception_bench.py).
+PAPER_T_DETECT_S: float = (10.0 + 27.0 + 108.0 + 16.0) / 1000.0
+
+#: Cue heard to reaction, seconds.  The paper gives no figure, only that it is longer
+#: for visually impaired people (Wood 1994); 2.0 s is the conservative end of the
+#: 1.5-2.0 s this project used, chosen so the danger zone errs long.
+VIP_REACTION_TIME_S: float = 2.0
+
+
+@dataclass(frozen=True)
+class VipModel:
+    """The person being guided: height, walking speed, reaction and the width they need (units in the names)."""
+
+    height_m: float = 1.7
+    walking_speed_m_s: float = 1.2
+    t_detect_s: float = PAPER_T_DETECT_S
+    t_react_s: float = VIP_REACTION_TIME_S
+    buffer_fraction: float = 0.05
+    required_width_m: float = 0.8
+
+    def __post_init__(self) -> None:
+        for name in ("height_m", "t_detect_s", "t_react_s", "required_width_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"VipModel.{name} must be a positive finite number, got {value!r}")
+        if not (math.isfinite(self.walking_speed_m_s) and 0.0 <= self.walking_speed_m_s <= 5.0):
+            raise ValueError(f"walking_speed_m_s must be in [0, 5] m/s, got {self.walking_speed_m_s!r}")
+        if not (math.isfinite(self.buffer_fraction) and 0.0 <= self.buffer_fraction <= 1.0):
+            raise ValueError(f"buffer_fraction must be in [0, 1], got {self.buffer_fraction!r}")
+
+    def safety_distance_m(self, walking_speed_m_s: float | None = None) -> float:
+        """d' of eq. 2, metres: how far ahead of the VIP the path must be clear.
+
+        ``walking_speed_m_s`` overrides the nominal x (the follower passes the
+        estimated speed, so a VIP who hurries gets a longer zone)."""
+        speed = self.walking_speed_m_s if walking_speed_m_s is None else float(walking_speed_m_s)
+        return speed * (self.t_detect_s + self.t_react_s)
+
+    def lookahead_m(self, walking_speed_m_s: float | None = None) -> float:
+        """d' + d_buffer, metres: the ground ahead of the VIP the drone must keep in view."""
+        return self.safety_distance_m(walking_speed_m_s) * (1.0 + self.buffer_fraction)
