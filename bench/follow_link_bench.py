@@ -42,7 +42,7 @@ from sitl.evaluation import (
 from flightstack.follow_target import FollowTargetReceiver
 from controllers.follower import FollowerConfig
 from flightstack.mavsdk_logs import route_mavsdk_logs
-from mission.geodesy import LocalFrame
+from flightstack.local_frame import LocalFrame
 from sitl import MockAutopilot, SitlConfig
 from sitl.target_sender import TargetSender
 from sitl.walker import px4_followme_walk

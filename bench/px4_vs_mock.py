@@ -221,7 +221,7 @@ def follow_on(autopilot: str, instance: int, port: int) -> dict[str, float]:
     import tempfile
 
     from mission.cli import follow as follow_cli
-    from mission.geodesy import LocalFrame
+    from flightstack.local_frame import LocalFrame
     from sitl import MockAutopilot, SitlConfig
     from sitl.ground_station import GroundStation
     from sitl.px4_sitl import Px4Sitl

@@ -40,6 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 from ruckig import InputParameter, OutputParameter, Result, Ruckig
 
+from controllers.angles import wrap_pi
+
 __all__ = ["Px4FollowMeConfig", "Px4FollowMeModel", "Px4FollowMeSetpoint"]
 
 _PREDICTION_PERIOD_S = 0.01
@@ -207,7 +209,7 @@ class Px4FollowMeModel:
     def _step_orbit(self, dt: float) -> tuple[float, float, float]:
         follow = math.radians(self.config.follow_angle_deg)
         current = float(self._orbit_in.current_position[0])
-        target = current + math.remainder(self._course_rad + follow - current, 2 * math.pi)
+        target = current + wrap_pi(self._course_rad + follow - current)
         self._orbit.delta_time = dt
         self._orbit_in.target_position = [target]
         self._orbit_in.target_velocity = [0.0]

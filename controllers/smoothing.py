@@ -41,6 +41,8 @@ from ruckig import (
     RuckigError,
 )
 
+from controllers.angles import wrap_pi
+
 __all__ = ["PX4_LIMIT_PARAMETERS", "MotionLimits", "Setpoint", "SetpointSmoother", "follower_limits"]
 
 #: The PX4 parameters :meth:`MotionLimits.from_px4` reads (a client asks the autopilot for these).
@@ -295,7 +297,7 @@ class SetpointSmoother:
                              np.asarray(acceleration_ned_m_s2, float), arrive)
         self._counting_down = False  # the first period after a new target flies its full duration
         yaw_now = float(self._yaw.inp.current_position[0])
-        self._yaw_goal = (yaw_now + math.remainder(float(yaw_rad) - yaw_now, 2 * math.pi), float(yaw_rate_rad_s), self._time_s)
+        self._yaw_goal = (yaw_now + wrap_pi(float(yaw_rad) - yaw_now), float(yaw_rate_rad_s), self._time_s)
         self._update_yaw_rate_target()
         return True
 
@@ -349,7 +351,7 @@ class SetpointSmoother:
         self._yaw.step()
         self._time_s += self.period_s
         p, v, a = self.state
-        yaw = math.remainder(p[3], 2 * math.pi)
+        yaw = wrap_pi(p[3])
         return Setpoint(self._time_s, p[:3].copy(), v[:3].copy(), a[:3].copy(), float(yaw), float(v[3]))
 
     @property

@@ -41,6 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.angles import wrap_pi
+
 __all__ = ["VipEstimate", "VipEstimator", "VipEstimatorConfig"]
 
 
@@ -291,7 +293,7 @@ class VipEstimator:
         self._fix_turn_rate = 0.0
         if last is None or t_s <= last[0] or min(float(np.linalg.norm(v)), float(np.linalg.norm(last[1]))) < cfg.min_walking_speed_m_s:
             return
-        rate = math.remainder(math.atan2(v[1], v[0]) - math.atan2(last[1][1], last[1][0]), 2 * math.pi) / (t_s - last[0])
+        rate = wrap_pi(math.atan2(v[1], v[0]) - math.atan2(last[1][1], last[1][0])) / (t_s - last[0])
         if abs(rate) >= math.radians(cfg.sparse_turn_min_rate_deg_s):
             self._fix_turn_rate = max(-cfg.max_heading_rate_rad_s, min(cfg.max_heading_rate_rad_s, rate))
 
@@ -411,17 +413,17 @@ class VipEstimator:
         h = dt / steps
         for _ in range(steps):
             if walking:
-                err = math.remainder(direction - psi, 2 * math.pi)
+                err = wrap_pi(direction - psi)
                 rate += h * (w * w * err - 2.0 * w * rate)
                 rate = max(-cfg.max_heading_rate_rad_s, min(cfg.max_heading_rate_rad_s, rate))
             else:
                 rate *= math.exp(-h / cfg.stopped_turn_rate_time_constant_s)
             psi += h * rate
-        return math.remainder(psi, 2 * math.pi), rate
+        return wrap_pi(psi), rate
 
     def _update_turn_detection(self, dt: float, walking: bool) -> None:
         cfg = self.config
-        gap = math.remainder(self._fast_heading - self._heading, 2 * math.pi)
+        gap = wrap_pi(self._fast_heading - self._heading)
         threshold = max(math.radians(cfg.turn_detect_min_deg), cfg.turn_detect_sigmas * math.sqrt(self._jitter_var))
         learning = walking and self.detects_turns
         if not learning:
@@ -474,8 +476,8 @@ class VipEstimator:
             return None, 0.0
         # the fast filter starts wherever the slow one does, so it is set whenever the slow one is
         share = self._turn_share
-        gap = math.remainder(self._fast_heading - self._heading, 2 * math.pi)
-        heading = math.remainder(self._heading + share * gap, 2 * math.pi)
+        gap = wrap_pi(self._fast_heading - self._heading)
+        heading = wrap_pi(self._heading + share * gap)
         # where turns are detected the slow filter's rate is the sway's and is not reported
         slow_rate = 0.0 if self.detects_turns else self._turn_rate
         return heading, share * self._fast_rate + (1.0 - share) * slow_rate

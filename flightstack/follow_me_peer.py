@@ -32,6 +32,8 @@ import threading
 from collections import deque
 from dataclasses import dataclass
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from flightstack.px4_modes import Px4Mode
 from flightstack.param_encoding import (
     MAV_PARAM_TYPE_INT32,
@@ -44,14 +46,9 @@ __all__ = ["FOLLOW", "HOLD", "FollowMePeer", "FollowMePeerConfig"]
 
 FOLLOW, HOLD = "follow", "hold"
 
-# MAVLink common.xml
-_MAV_TYPE_QUADROTOR, _MAV_AUTOPILOT_PX4 = 2, 12
-_MAV_STATE_STANDBY, _MAV_STATE_ACTIVE = 3, 4
-_MAV_MODE_FLAG_SAFETY_ARMED, _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 128, 1
-_PX4_AUTO_BASE_MODE = 1 | 4 | 8 | 16  # custom, auto, guided, stabilize: what PX4 sends in AUTO modes
-_MAV_CMD_DO_SET_MODE = 176
-_MAV_RESULT_ACCEPTED, _MAV_RESULT_DENIED, _MAV_RESULT_UNSUPPORTED = 0, 2, 3
-_MAV_SEVERITY_WARNING, _MAV_SEVERITY_INFO = 4, 6
+# What PX4 sends in base_mode in its AUTO modes (custom, auto, guided, stabilize).
+_PX4_AUTO_BASE_MODE = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+                       | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)
 _HOLD_MODES = (Px4Mode.LOITER, Px4Mode.POSCTL)
 
 
@@ -114,9 +111,9 @@ class FollowMePeer:
         if now_s - self._last_heartbeat_s < self.config.heartbeat_period_s:
             return
         self._last_heartbeat_s = now_s
-        base = _PX4_AUTO_BASE_MODE | (_MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-        status = _MAV_STATE_ACTIVE if self.armed else _MAV_STATE_STANDBY
-        if self._send("heartbeat_send", _MAV_TYPE_QUADROTOR, _MAV_AUTOPILOT_PX4, base, self.mode.custom_mode, status):
+        base = _PX4_AUTO_BASE_MODE | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        if self._send("heartbeat_send", mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, self.mode.custom_mode, status):
             self.heartbeats_sent += 1
 
     def handle(self, msg) -> None:
@@ -157,27 +154,27 @@ class FollowMePeer:
         if int(msg.target_system) not in (0, self.config.system_id):
             return  # for another system on the same link
         command = int(msg.command)
-        result, note = _MAV_RESULT_UNSUPPORTED, None
-        if command == _MAV_CMD_DO_SET_MODE:
+        result, note = mavlink.MAV_RESULT_UNSUPPORTED, None
+        if command == mavlink.MAV_CMD_DO_SET_MODE:
             base, main, sub = (_whole(getattr(msg, f"param{i}", None)) for i in (1, 2, 3))
             mode = None
-            if None not in (base, main, sub) and base & _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            if None not in (base, main, sub) and base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 mode = Px4Mode.from_main_sub(main, sub)
             if mode == Px4Mode.FOLLOW_TARGET or mode in _HOLD_MODES:
-                result = _MAV_RESULT_ACCEPTED
+                result = mavlink.MAV_RESULT_ACCEPTED
                 self.mode = Px4Mode.FOLLOW_TARGET if mode == Px4Mode.FOLLOW_TARGET else Px4Mode.LOITER
                 with self._lock:
                     self._requests.append(FOLLOW if mode == Px4Mode.FOLLOW_TARGET else HOLD)
                 self._last_heartbeat_s = -1e9  # show the new mode at once
             else:
-                result = _MAV_RESULT_DENIED
+                result = mavlink.MAV_RESULT_DENIED
                 name = mode.px4_name if mode is not None else f"mode {main}/{sub}"
                 note = f"{name} refused: Follow-Me and Hold only"
-        if result != _MAV_RESULT_ACCEPTED:
+        if result != mavlink.MAV_RESULT_ACCEPTED:
             self.commands_refused += 1
         self._send("command_ack_send", command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         if note:
-            self._statustext(_MAV_SEVERITY_WARNING, note)
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, note)
 
     def _param_index(self, msg) -> int | None:
         names = [p[0] for p in self.config.parameters()]
@@ -204,7 +201,7 @@ class FollowMePeer:
         wanted = decode_param_value(float(msg.param_value), int(msg.param_type) or ptype)
         self._param_value(index)  # the value in use: the sender sees whether its set took
         if wanted != value:
-            self._statustext(_MAV_SEVERITY_INFO, f"{name} stays {value:g}: " + (f"use {option}" if option else "fixed here"))
+            self._statustext(mavlink.MAV_SEVERITY_INFO, f"{name} stays {value:g}: " + (f"use {option}" if option else "fixed here"))
 
     def _param_value(self, index: int) -> None:
         params = self.config.parameters()

@@ -11,17 +11,25 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-# MAVLink constants used by missions (common.xml).
-MAV_FRAME_MISSION = 2
-MAV_FRAME_GLOBAL_INT = 5
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
-MAV_CMD_NAV_WAYPOINT = 16
-MAV_CMD_NAV_LOITER_UNLIM = 17
-MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_CHANGE_SPEED = 178
-MAV_MISSION_TYPE_MISSION = 0
+# The MAVLink constants missions use (common.xml), from pymavlink, re-exported for mission and sitl.
+from pymavlink.dialects.v20.common import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_MISSION,
+    MAV_MISSION_TYPE_MISSION,
+)
+
+__all__ = [
+    "MAV_CMD_DO_CHANGE_SPEED", "MAV_CMD_NAV_LAND", "MAV_CMD_NAV_LOITER_UNLIM", "MAV_CMD_NAV_RETURN_TO_LAUNCH",
+    "MAV_CMD_NAV_TAKEOFF", "MAV_CMD_NAV_WAYPOINT", "MAV_FRAME_GLOBAL_INT", "MAV_FRAME_GLOBAL_RELATIVE_ALT_INT",
+    "MAV_FRAME_MISSION", "MAV_MISSION_TYPE_MISSION", "MissionItem",
+]
 
 
 @dataclass(frozen=True)

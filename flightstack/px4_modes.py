@@ -84,15 +84,15 @@ class Px4Mode(enum.Enum):
         return cls.from_main_sub((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
 
 
-# MAV_MODE_FLAG bits as PX4 fills base_mode (commander's mavlink heartbeat).
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_TEST_ENABLED = 2
-MAV_MODE_FLAG_AUTO_ENABLED = 4
-MAV_MODE_FLAG_GUIDED_ENABLED = 8
-MAV_MODE_FLAG_STABILIZE_ENABLED = 16
-MAV_MODE_FLAG_HIL_ENABLED = 32
-MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
-MAV_MODE_FLAG_SAFETY_ARMED = 128
+# MAV_MODE_FLAG bits as PX4 fills base_mode (commander's mavlink heartbeat): pymavlink's.
+from pymavlink.dialects.v20.common import (  # noqa: E402  (beside the function that uses them)
+    MAV_MODE_FLAG_AUTO_ENABLED,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_GUIDED_ENABLED,
+    MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_MODE_FLAG_STABILIZE_ENABLED,
+)
 
 
 def base_mode_for(mode: Px4Mode, armed: bool) -> int:

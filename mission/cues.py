@@ -17,7 +17,8 @@ import shapely
 from shapely.geometry import LineString, Point
 
 from mission.errors import InvalidCoordinateError
-from mission.geodesy import WGS84, LocalFrame, check_lat_lon, signed_turn_deg
+from flightstack.local_frame import LocalFrame
+from mission.geodesy import WGS84, check_lat_lon, signed_turn_deg
 from mission.routing import Route, RouteLeg
 
 UNNAMED_WAY = {

@@ -1,21 +1,25 @@
-"""Distances, bearings and a local tangent frame on the WGS84 ellipsoid.
+"""Distances and bearings on the WGS84 ellipsoid; the local frame is PX4's (``flightstack.local_frame``).
 
 Why pyproj: the drone flies in a local NED frame about its home point while
-the map is in WGS84 degrees.  PROJ's ``cart`` + ``topocentric`` pipeline gives
-the exact ENU conversion and :class:`pyproj.Geod` the ellipsoidal distances, so
-no hand-written trigonometry sits between the map and the autopilot.
+the map is in WGS84 degrees.  :class:`pyproj.Geod` gives the ellipsoidal
+distances and ``flightstack.local_frame.LocalFrame`` PX4's own azimuthal
+equidistant projection, so no hand-written trigonometry sits between the map
+and the autopilot, and a waypoint in metres is where PX4 puts it.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
-from pyproj import Geod, Transformer
+from pyproj import Geod
 
+from controllers.angles import wrap_180
 from mission.errors import InvalidCoordinateError
+
+__all__ = ["WGS84", "bearing_deg", "check_lat_lon", "distance_m", "polyline_length_m",
+           "segment_lengths_m", "signed_turn_deg"]
 
 WGS84 = Geod(ellps="WGS84")
 
@@ -63,56 +67,5 @@ def segment_lengths_m(latitudes_deg: ArrayLike, longitudes_deg: ArrayLike) -> np
 
 def signed_turn_deg(bearing_in_deg: float, bearing_out_deg: float) -> float:
     """Heading change from one bearing to the next, degrees in (-180, 180]; positive turns right."""
-    turn = (bearing_out_deg - bearing_in_deg + 180.0) % 360.0 - 180.0
+    turn = wrap_180(bearing_out_deg - bearing_in_deg)
     return 180.0 if turn == -180.0 else turn
-
-
-@dataclass(frozen=True)
-class LocalFrame:
-    """A local tangent plane (ENU and NED) about a home point on the WGS84 ellipsoid.
-
-    ``home_altitude_m`` is the ellipsoidal height of the origin; points given
-    without a height are taken to be at that height (the ground of a walk).
-    """
-
-    home_latitude_deg: float
-    home_longitude_deg: float
-    home_altitude_m: float = 0.0
-    _transformer: Transformer = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        check_lat_lon(self.home_latitude_deg, self.home_longitude_deg, "home")
-        if not math.isfinite(self.home_altitude_m):
-            raise InvalidCoordinateError(f"home altitude must be finite, got {self.home_altitude_m}")
-        pipeline = (
-            "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad "
-            "+step +proj=cart +ellps=WGS84 "
-            f"+step +proj=topocentric +ellps=WGS84 +lat_0={self.home_latitude_deg!r} "
-            f"+lon_0={self.home_longitude_deg!r} +h_0={self.home_altitude_m!r}"
-        )
-        object.__setattr__(self, "_transformer", Transformer.from_pipeline(pipeline))
-
-    def to_enu(self, latitude_deg: ArrayLike, longitude_deg: ArrayLike, altitude_m: ArrayLike | None = None) -> np.ndarray:
-        """WGS84 -> local east/north/up, metres; array of shape (N, 3) (or (3,) for scalars)."""
-        lat = np.asarray(latitude_deg, dtype=float)
-        lon = np.asarray(longitude_deg, dtype=float)
-        alt = np.full_like(lat, self.home_altitude_m) if altitude_m is None else np.asarray(altitude_m, dtype=float) + 0.0 * lat
-        east, north, up = self._transformer.transform(lon, lat, alt)
-        return np.stack([np.asarray(east), np.asarray(north), np.asarray(up)], axis=-1)
-
-    def to_ned(self, latitude_deg: ArrayLike, longitude_deg: ArrayLike, altitude_m: ArrayLike | None = None) -> np.ndarray:
-        """WGS84 -> local north/east/down, metres (the PX4 local frame)."""
-        enu = self.to_enu(latitude_deg, longitude_deg, altitude_m)
-        return np.stack([enu[..., 1], enu[..., 0], -enu[..., 2]], axis=-1)
-
-    def from_enu(self, east_m: ArrayLike, north_m: ArrayLike, up_m: ArrayLike = 0.0) -> np.ndarray:
-        """Local east/north/up -> WGS84 latitude, longitude (degrees), altitude (m); shape (N, 3)."""
-        east = np.asarray(east_m, dtype=float)
-        north = np.asarray(north_m, dtype=float)
-        up = np.asarray(up_m, dtype=float) + 0.0 * east
-        lon, lat, alt = self._transformer.transform(east, north, up, direction="INVERSE")
-        return np.stack([np.asarray(lat), np.asarray(lon), np.asarray(alt)], axis=-1)
-
-    def from_ned(self, north_m: ArrayLike, east_m: ArrayLike, down_m: ArrayLike = 0.0) -> np.ndarray:
-        """Local north/east/down -> WGS84 latitude, longitude (degrees), altitude (m)."""
-        return self.from_enu(east_m, north_m, -np.asarray(down_m, dtype=float))

@@ -19,7 +19,8 @@ import shapely.ops
 from shapely.geometry import Point
 
 from mission.errors import InvalidCoordinateError, MapLoadError
-from mission.geodesy import WGS84, LocalFrame, check_lat_lon
+from flightstack.local_frame import LocalFrame
+from mission.geodesy import WGS84, check_lat_lon
 from mission.osm_map import tag_values
 
 KEPT_TAGS = ("highway", "name", "ref", "sidewalk", "sidewalk:both", "sidewalk:left", "sidewalk:right", "footway", "crossing", "service")

@@ -16,7 +16,8 @@ import numpy as np
 from shapely.geometry import LineString
 
 from mission.errors import InvalidCoordinateError
-from mission.geodesy import WGS84, LocalFrame, segment_lengths_m
+from flightstack.local_frame import LocalFrame
+from mission.geodesy import WGS84, segment_lengths_m
 from mission.routing import Route
 
 

@@ -35,7 +35,7 @@ from controllers.follower import FOLLOW, Follower, FollowerConfig, VehicleKinema
 from perception.vip_model import VipModel
 from mission.cues import RouteTracker, turn_by_turn
 from mission.errors import MissionError
-from mission.geodesy import LocalFrame
+from flightstack.local_frame import LocalFrame
 from mission.osm_map import load_walk_graph
 from mission.routing import Route, RoutePlanner
 from mission.waypoints import route_waypoints

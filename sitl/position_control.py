@@ -20,8 +20,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers.angles import wrap_pi
+
 from sitl.px4_params import ParameterStore
-from sitl.vehicle_model import GRAVITY_M_S2, wrap_pi
+from sitl.vehicle_model import GRAVITY_M_S2
 
 _NAN3 = np.full(3, np.nan)
 

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.angles import wrap_pi
+
 from sitl.position_control import ControlOutput, PositionControlGains, PositionController, TrajectorySetpoint
 from sitl.px4_params import ParameterStore
 from sitl.vehicle_model import AirframeParams, MulticopterModel, TruthState, WindModel
@@ -112,7 +114,7 @@ class SimulatedVehicle:
         cr, sr, cp, sp = _m.cos(roll_rad), _m.sin(roll_rad), _m.cos(pitch_rad), _m.sin(pitch_rad)
         cy, sy = _m.cos(yaw_rad), _m.sin(yaw_rad)
         body_z = np.array([cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr])
-        yaw_rate = 2.8 * ((yaw_rad - s.yaw_rad + _m.pi) % (2 * _m.pi) - _m.pi)
+        yaw_rate = 2.8 * wrap_pi(yaw_rad - s.yaw_rad)
         self.controller.reset()
         self.model.step(dt_s, -total * body_z, yaw_rate, self.armed)
 

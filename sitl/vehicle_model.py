@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers.angles import wrap_pi
+
 GRAVITY_M_S2 = 9.80665
 
 
@@ -209,8 +211,3 @@ class MulticopterModel:
         frac = self.battery_remaining_fraction()
         cell = a.cell_empty_v + (a.cell_full_v - a.cell_empty_v) * frac - 0.004 * self.state.current_a
         return a.battery_cells * cell
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """Wrap an angle to [-pi, pi)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controllers.angles import wrap_pi
+
 __all__ = ["Stop", "Turn", "Walk", "Walker", "WalkerState", "px4_followme_walk", "random_walk"]
 
 
@@ -208,7 +210,7 @@ class Walker:
             self._approach_speed(leg.speed_m_s, dt_s)
             turn_step = min(abs(leg.angle_deg) - self._leg_progress, leg.rate_deg_s * dt_s)
             self._heading += math.copysign(math.radians(turn_step), leg.angle_deg)
-            self._heading = math.atan2(math.sin(self._heading), math.cos(self._heading))
+            self._heading = wrap_pi(self._heading)
             self._leg_progress += turn_step
             self._advance(dt_s)
             if self._leg_progress >= abs(leg.angle_deg) - 1e-9:

@@ -177,7 +177,7 @@ async def _follow(args: argparse.Namespace) -> int:
         VehicleKinematics,
     )
     from flightstack import FlightstackError, Vehicle
-    from mission.geodesy import LocalFrame
+    from flightstack.local_frame import LocalFrame
 
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()

@@ -15,6 +15,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+from pymavlink.dialects.v20.common import MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT
+
 from flightstack.mission_items import (
     MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -22,8 +24,6 @@ from flightstack.mission_items import (
 )
 from mission.osm_map import OSM_ATTRIBUTION
 
-MAV_FRAME_GLOBAL = 0
-MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 QGC_FIRMWARE_PX4 = 12
 QGC_VEHICLE_QUADROTOR = 2
 QGC_ALTITUDE_MODE_RELATIVE = 1

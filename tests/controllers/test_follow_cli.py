@@ -64,7 +64,7 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     either way and move by as much between runs (the in-process bench compares them exactly, seed by
     seed), so they are held to 10 % of PX4's.
     """
-    from mission.geodesy import LocalFrame
+    from flightstack.local_frame import LocalFrame
     from sitl import MockAutopilot, SitlConfig
     from flightstack.px4_modes import Px4Mode
     from sitl.target_sender import TargetSender
@@ -131,7 +131,7 @@ def test_mavsdk_follow_me_drives_follow_and_its_stop_holds_and_its_start_resumes
     finds a PX4 vehicle in AUTO.FOLLOW_TARGET on the target endpoint and sends; its stop() holds
     the drone where it is (still in Offboard, the stream braking to a standstill); its start()
     makes the drone catch up with the walker and follow behind it again."""
-    from mission.geodesy import LocalFrame
+    from flightstack.local_frame import LocalFrame
     from sitl import MockAutopilot, SitlConfig
     from flightstack.px4_modes import Px4Mode
     from sitl.target_sender import TargetSender

@@ -7,7 +7,8 @@ import pytest
 
 from mission.cues import RouteTracker, count_turns, turn_by_turn
 from mission.errors import InvalidCoordinateError
-from mission.geodesy import WGS84, LocalFrame, bearing_deg, distance_m, signed_turn_deg
+from flightstack.local_frame import LocalFrame
+from mission.geodesy import WGS84, bearing_deg, distance_m, signed_turn_deg
 from mission.waypoints import route_waypoints
 
 from .conftest import DEMO_DESTINATION, DEMO_START
@@ -19,7 +20,7 @@ def test_local_frame_matches_geodesic_distances_and_round_trips():
     north, east, down = frame.to_ned(lat, lon, 10.0)
     assert north == pytest.approx(100.0, abs=0.01)
     assert east == pytest.approx(0.0, abs=0.01)
-    assert down == pytest.approx(100.0**2 / (2 * 6.38e6), abs=0.002)  # the ground drops below the tangent plane
+    assert down == 0.0  # PX4's frame: down is the altitude difference to the origin, no curvature drop
     lon_e, lat_e, _ = WGS84.fwd(-2.10, 57.15, 90.0, 250.0)
     e, n, u = frame.to_enu(lat_e, lon_e, 10.0)
     assert e == pytest.approx(250.0, abs=0.02) and abs(n) < 0.1
@@ -28,9 +29,9 @@ def test_local_frame_matches_geodesic_distances_and_round_trips():
 
 
 def test_local_frame_rejects_bad_home():
-    with pytest.raises(InvalidCoordinateError):
+    with pytest.raises(ValueError, match="latitude"):
         LocalFrame(float("nan"), 0.0)
-    with pytest.raises(InvalidCoordinateError):
+    with pytest.raises(ValueError, match="altitude"):
         LocalFrame(10.0, 0.0, float("inf"))
 
 

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from mission.cli import follow as follow_cli
-from mission.geodesy import LocalFrame
+from flightstack.local_frame import LocalFrame
 from flightstack.px4_modes import Px4Mode
 from sitl.target_sender import TargetSender
 from sitl.walker import Walk, px4_followme_walk

@@ -126,7 +126,7 @@ def test_body_ned_velocity_is_all_or_nothing_and_rotated_by_the_attitude():
 
 
 def test_global_int_position_needs_all_three_axes_and_its_frame_is_checked_only_then():
-    from sitl.geodesy import LocalFrame
+    from flightstack.local_frame import LocalFrame
 
     mav = M.MAVLink(None)
     frame = LocalFrame(47.397742, 8.545594, 488.0)
