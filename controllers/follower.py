@@ -51,7 +51,7 @@ from controllers.mpc import (
 )
 from controllers.smoothing import (
     MotionLimits,
-    Setpoint,
+    SmoothedSetpoint,
     SetpointSmoother,
     follower_limits,
 )
@@ -258,7 +258,7 @@ class Follower:
         self.last_plan: MpcResult | None = None
         self._plan_need: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._plan_steps = 0
-        self.last_setpoint: Setpoint | None = None
+        self.last_setpoint: SmoothedSetpoint | None = None
         self.last_band: Band = self.nominal_band
         self._next_mpc_s = -math.inf
         self._hold_target: np.ndarray | None = None
@@ -344,7 +344,7 @@ class Follower:
         self._hold_target = hold
         self._hold_yaw = float(p[3])
 
-    def step(self, t_s: float, vehicle: VehicleKinematics) -> Setpoint:
+    def step(self, t_s: float, vehicle: VehicleKinematics) -> SmoothedSetpoint:
         """One setpoint period: returns the setpoint for time ``t_s + period`` (always finite)."""
         if not self._started:
             self.start(vehicle)
@@ -482,7 +482,7 @@ class Follower:
         pt, vt, at, yt, yrt = plan.state_at(plan.time_s + self._plan_steps * self.smoother.period_s)
         self.smoother.set_target(pt, vt, at, yt, yrt, arrive_in_s=self.smoother.period_s, horizontal_need=self._plan_need)
 
-    def yaw_setpoint_without_rate(self, setpoint: Setpoint) -> float:
+    def yaw_setpoint_without_rate(self, setpoint: SmoothedSetpoint) -> float:
         """The yaw to send over a link that carries no yaw rate (MAVSDK's offboard setpoints).
 
         The autopilot's yaw loop (gain MC_YAW_P) trails a yaw that moves at rate r by

@@ -22,7 +22,7 @@ instance, so a slow yaw never stretches the position trajectory.
 
 Shape (as Ruckig's own API): :meth:`SetpointSmoother.set_target` with a
 target state and the time it should be reached; :meth:`SetpointSmoother.step`
-once per output period returns a :class:`Setpoint`.  No threads, no clocks.
+once per output period returns a :class:`SmoothedSetpoint`.  No threads, no clocks.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ from ruckig import (
 
 from controllers.angles import wrap_pi
 
-__all__ = ["PX4_LIMIT_PARAMETERS", "MotionLimits", "Setpoint", "SetpointSmoother", "follower_limits"]
+__all__ = ["PX4_LIMIT_PARAMETERS", "MotionLimits", "SmoothedSetpoint", "SetpointSmoother", "follower_limits"]
 
 #: The PX4 parameters :meth:`MotionLimits.from_px4` reads (a client asks the autopilot for these).
 PX4_LIMIT_PARAMETERS = ("MPC_XY_VEL_MAX", "MPC_ACC_HOR", "MPC_JERK_AUTO", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN",
@@ -107,7 +107,7 @@ class MotionLimits:
 
 
 @dataclass(frozen=True)
-class Setpoint:
+class SmoothedSetpoint:
     """One offboard setpoint (PX4 trajectory_setpoint), NED; yaw wrapped to (-pi, pi]."""
 
     time_s: float
@@ -338,7 +338,7 @@ class SetpointSmoother:
                                  0.8 * math.sqrt(2.0 * self.limits.max_yaw_accel_rad_s2 * abs(err))), err)
         self._yaw.set_target(np.array([goal]), np.array([rate + corr]), np.zeros(1), None)
 
-    def step(self) -> Setpoint:
+    def step(self) -> SmoothedSetpoint:
         """Advance one period and return the setpoint for the new time (always finite)."""
         if not self._initialised:
             raise RuntimeError("call reset() before step()")
@@ -352,7 +352,7 @@ class SetpointSmoother:
         self._time_s += self.period_s
         p, v, a = self.state
         yaw = wrap_pi(p[3])
-        return Setpoint(self._time_s, p[:3].copy(), v[:3].copy(), a[:3].copy(), float(yaw), float(v[3]))
+        return SmoothedSetpoint(self._time_s, p[:3].copy(), v[:3].copy(), a[:3].copy(), float(yaw), float(v[3]))
 
     @property
     def time_s(self) -> float:

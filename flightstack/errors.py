@@ -82,11 +82,11 @@ class OffboardSessionEnded(FlightstackError):
         super().__init__(f"offboard session ended: {reason}", **kwargs)
 
 
-class MissionError(FlightstackError):
-    """A mission upload, download, clear or start failed."""
+class MissionTransferError(FlightstackError):
+    """A mission upload, download, clear or start failed (``mission.errors.MissionError`` is the planner's, about the route)."""
 
 
-class InvalidMission(MissionError):
+class InvalidMission(MissionTransferError):
     """The mission items are malformed (seq gaps, non-finite values, no current item)."""
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from mavsdk.plugins.mission_raw import MissionItem as RawItem
 from mavsdk.plugins.mission_raw import MissionRawError
 
-from flightstack.errors import InvalidMission, MissionError
+from flightstack.errors import InvalidMission, MissionTransferError
 from flightstack.mission_items import (
     MAV_CMD_NAV_RETURN_TO_LAUNCH,
     MAV_FRAME_GLOBAL_INT,
@@ -74,8 +74,8 @@ def from_mavsdk(raw: RawItem) -> MissionItem:
                        int(raw.y), float(raw.z), int(raw.mission_type))
 
 
-def _mission_error(what: str, exc: MissionRawError, texts: list[str]) -> MissionError:
-    return MissionError(what, result=exc.result.name, status_texts=texts)
+def _mission_error(what: str, exc: MissionRawError, texts: list[str]) -> MissionTransferError:
+    return MissionTransferError(what, result=exc.result.name, status_texts=texts)
 
 
 class Missions:

@@ -128,7 +128,7 @@ def mock_autopilot(instance: int, before_start: Callable[[Endpoint], None] | Non
 
 # --- what the client heard ---------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class Heard:
+class LoggedMessage:
     """One message from the autopilot: wall arrival, the autopilot's clock at that moment, its fields."""
 
     wall_s: float
@@ -189,7 +189,7 @@ class RawClient:
                                                source_component=CLIENT_COMPONENT_ID, dialect="development")
         with contextlib.suppress(OSError):  # ~560 messages/s: a large buffer keeps an ACK from being dropped
             self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
-        self.heard: list[Heard] = []
+        self.heard: list[LoggedMessage] = []
         self.positions: list[tuple[float, float, float, float, float, float, float]] = []  # boot_s, x, y, z, vx, vy, vz
         self.texts: list[tuple[float, str]] = []
         self._assembler = TextAssembler()
@@ -241,7 +241,7 @@ class RawClient:
         return bool(predicate())
 
     # --- queries -------------------------------------------------------------------------------------------
-    def messages(self, msg_type: str, since_wall_s: float = 0.0) -> list[Heard]:
+    def messages(self, msg_type: str, since_wall_s: float = 0.0) -> list[LoggedMessage]:
         with self._lock:
             return [h for h in self.heard if h.msg_type == msg_type and h.wall_s >= since_wall_s]
 
@@ -249,7 +249,7 @@ class RawClient:
         with self._lock:
             return [t for t in self.texts if t[0] >= since_boot_s]
 
-    def latest(self, msg_type: str) -> Heard | None:
+    def latest(self, msg_type: str) -> LoggedMessage | None:
         found = self.messages(msg_type)
         return found[-1] if found else None
 
@@ -399,7 +399,7 @@ class RawClient:
             elif kind == "STATUSTEXT":
                 self.texts += self._assembler.add(boot_s, msg.text, int(getattr(msg, "id", 0)))
             elif kind in _KEPT:
-                self.heard.append(Heard(now, boot_s, kind, msg.to_dict()))
+                self.heard.append(LoggedMessage(now, boot_s, kind, msg.to_dict()))
 
 
 # --- the outcome -------------------------------------------------------------------------------------------
