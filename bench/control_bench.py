@@ -25,6 +25,10 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from controllers.follower import Follower, FollowerConfig, VehicleKinematics
+from controllers.geometry import derive_band, paper_segment, plot_band
+from controllers.mpc import MpcFollower, MpcProblemInput
+from controllers.smoothing import MotionLimits, SetpointSmoother, follower_limits
 from sitl.evaluation import (
     PX4_FOLLOW_ME_1HZ,
     PX4_FOLLOW_ME_10HZ,
@@ -33,10 +37,6 @@ from sitl.evaluation import (
     plot_runs,
     run_closed_loop,
 )
-from controllers.follower import Follower, FollowerConfig, VehicleKinematics
-from controllers.geometry import derive_band, paper_segment, plot_band
-from controllers.mpc import MpcFollower, MpcProblemInput
-from controllers.smoothing import MotionLimits, SetpointSmoother, follower_limits
 from sitl.walker import Walker, px4_followme_walk
 
 

@@ -31,7 +31,12 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from controllers.follower import FollowerConfig
+from flightstack.follow_target import FollowTargetReceiver
+from flightstack.local_frame import LocalFrame
+from flightstack.mavsdk_logs import route_mavsdk_logs
 from mission.cli import follow as follow_cli
+from sitl import MockAutopilot, SitlConfig
 from sitl.evaluation import (
     PX4_FOLLOW_ME_1HZ,
     PX4_FOLLOW_ME_10HZ,
@@ -39,11 +44,6 @@ from sitl.evaluation import (
     log_from_truth,
     plot_runs,
 )
-from flightstack.follow_target import FollowTargetReceiver
-from controllers.follower import FollowerConfig
-from flightstack.mavsdk_logs import route_mavsdk_logs
-from flightstack.local_frame import LocalFrame
-from sitl import MockAutopilot, SitlConfig
 from sitl.target_sender import TargetSender
 from sitl.walker import px4_followme_walk
 

@@ -33,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
+from flightstack.px4_modes import Px4Mode
 from sitl.differential import (
     MASK_POSITION_YAW,
     MASK_VELOCITY,
@@ -43,7 +44,6 @@ from sitl.differential import (
     run_scenario,
     take_off_to_hold,
 )
-from flightstack.px4_modes import Px4Mode
 
 STEP_M = 5.0
 VELOCITY_M_S = 2.0
@@ -220,8 +220,8 @@ def follow_on(autopilot: str, instance: int, port: int) -> dict[str, float]:
     import io
     import tempfile
 
-    from mission.cli import follow as follow_cli
     from flightstack.local_frame import LocalFrame
+    from mission.cli import follow as follow_cli
     from sitl import MockAutopilot, SitlConfig
     from sitl.ground_station import GroundStation
     from sitl.px4_sitl import Px4Sitl

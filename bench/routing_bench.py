@@ -84,9 +84,9 @@ def bench_graph(name: str, graph: nx.MultiDiGraph, trials: int, seed: int) -> di
     results: dict[str, dict] = {}
     samples: dict[str, list[float]] = {"route dijkstra": [], "route astar": [], "route nx.shortest_path": []}
     for a, b in tqdm(pairs, desc=f"{name} route", leave=False):
-        t_d, ours = timed(lambda: planner.route_between_nodes(a, b, "dijkstra"))
-        t_a, ours_a = timed(lambda: planner.route_between_nodes(a, b, "astar"))
-        t_n, path = timed(lambda: nx.shortest_path(graph, a, b, weight="length"))
+        t_d, ours = timed(lambda a=a, b=b: planner.route_between_nodes(a, b, "dijkstra"))
+        t_a, ours_a = timed(lambda a=a, b=b: planner.route_between_nodes(a, b, "astar"))
+        t_n, path = timed(lambda a=a, b=b: nx.shortest_path(graph, a, b, weight="length"))
         expected = sum(min(d["length"] for d in graph[x][y].values()) for x, y in zip(path, path[1:]))
         if not (math.isclose(ours.length_m, ours_a.length_m, rel_tol=1e-9) and math.isclose(ours.length_m, expected, rel_tol=1e-6)):
             raise SystemExit(f"route mismatch {a}->{b}: ours {ours.length_m} / {ours_a.length_m}, networkx {expected}")
@@ -111,8 +111,8 @@ def bench_graph(name: str, graph: nx.MultiDiGraph, trials: int, seed: int) -> di
         local.block_edges([first.legs[len(first.legs) // 2].edge])
         closed = set(local.blocked_edges)
         try:
-            t_d, new = timed(lambda: local.replan(current, first, "dijkstra"))
-            t_a, new_a = timed(lambda: local.replan(current, first, "astar"))
+            t_d, new = timed(lambda current=current, first=first: local.replan(current, first, "dijkstra"))
+            t_a, new_a = timed(lambda current=current, first=first: local.replan(current, first, "astar"))
         except NoRouteError:
             continue
         if set(new.edges) & closed or not math.isclose(new.cost, new_a.cost, rel_tol=1e-9):
@@ -123,7 +123,7 @@ def bench_graph(name: str, graph: nx.MultiDiGraph, trials: int, seed: int) -> di
         def hide_closed(u, v, parallel, closed_pairs=closed_pairs):
             return None if (u, v) in closed_pairs else min(d["length"] for d in parallel.values())
 
-        t_n, _ = timed(lambda: nx.shortest_path(graph, source, first.legs[-1].from_node, weight=hide_closed))
+        t_n, _ = timed(lambda source=source, target=first.legs[-1].from_node, weight=hide_closed: nx.shortest_path(graph, source, target, weight=weight))
         replan["replan dijkstra"].append(t_d)
         replan["replan astar"].append(t_a)
         replan["replan nx.shortest_path"].append(t_n)

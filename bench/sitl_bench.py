@@ -103,7 +103,7 @@ def main() -> None:
     print(f"{'speedup':>8} {'reached':>8} {'median':>8} {'p1':>8} {'cpu/sim s':>10}  state")
     for k in args.speedups:
         r = run_one(k, args.seconds)
-        state = "OFFBOARD, armed, %.1f m" % r["height_m"] if r["armed_in_offboard"] else "NOT in offboard"
+        state = f"OFFBOARD, armed, {r['height_m']:.1f} m" if r["armed_in_offboard"] else "NOT in offboard"
         print(f"{k:8.1f} {r['factor_reached']:8.2f} {r['factor_median_0p5s']:8.2f} {r['factor_p1_0p5s']:8.2f} {r['cpu_s_per_sim_s']:10.3f}  {state}")
 
 

@@ -39,7 +39,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from perception.camera import CameraModel
 from controllers.drag_compensation import DragCompensation, DragCompensationConfig
 from controllers.geometry import Band, BandConfig, VipModel, derive_band
 from controllers.mpc import (
@@ -51,11 +50,12 @@ from controllers.mpc import (
 )
 from controllers.smoothing import (
     MotionLimits,
-    SmoothedSetpoint,
     SetpointSmoother,
+    SmoothedSetpoint,
     follower_limits,
 )
 from controllers.vip_estimator import VipEstimate, VipEstimator, VipEstimatorConfig
+from perception.camera import CameraModel
 
 __all__ = ["APPROACH", "FOLLOW", "STOP", "VIP_LOST", "Follower", "FollowerConfig", "FollowerEvent", "SparseFixTuning", "VehicleKinematics"]
 

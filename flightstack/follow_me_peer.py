@@ -34,13 +34,13 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from flightstack.px4_modes import Px4Mode
 from flightstack.param_encoding import (
     MAV_PARAM_TYPE_INT32,
     MAV_PARAM_TYPE_REAL32,
     decode_param_value,
     encode_param_value,
 )
+from flightstack.px4_modes import Px4Mode
 
 __all__ = ["FOLLOW", "HOLD", "FollowMePeer", "FollowMePeerConfig"]
 

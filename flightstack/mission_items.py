@@ -72,7 +72,7 @@ class MissionItem:
         acceptance_radius_m: float = 0.0,
         hold_time_s: float = 0.0,
         yaw_deg: float = math.nan,
-    ) -> "MissionItem":
+    ) -> MissionItem:
         """A NAV_WAYPOINT in GLOBAL_RELATIVE_ALT_INT, as MAVSDK and QGC send it.
 
         acceptance_radius_m = 0 lets PX4 use NAV_ACC_RAD; yaw NaN keeps PX4's
@@ -86,7 +86,7 @@ class MissionItem:
         )
 
     @staticmethod
-    def takeoff(seq: int, latitude_deg: float, longitude_deg: float, relative_altitude_m: float) -> "MissionItem":
+    def takeoff(seq: int, latitude_deg: float, longitude_deg: float, relative_altitude_m: float) -> MissionItem:
         """A NAV_TAKEOFF to ``relative_altitude_m`` above home."""
         _check_global(latitude_deg, longitude_deg, relative_altitude_m)
         return MissionItem(
@@ -96,7 +96,7 @@ class MissionItem:
         )
 
     @staticmethod
-    def return_to_launch(seq: int) -> "MissionItem":
+    def return_to_launch(seq: int) -> MissionItem:
         """NAV_RETURN_TO_LAUNCH in MAV_FRAME_MISSION: PX4 refuses the whole upload with frame 6."""
         return MissionItem(
             seq, MAV_FRAME_MISSION, MAV_CMD_NAV_RETURN_TO_LAUNCH, 1 if seq == 0 else 0, 1,
@@ -104,7 +104,7 @@ class MissionItem:
         )
 
     @staticmethod
-    def land(seq: int, latitude_deg: float, longitude_deg: float) -> "MissionItem":
+    def land(seq: int, latitude_deg: float, longitude_deg: float) -> MissionItem:
         """NAV_LAND at a point."""
         _check_global(latitude_deg, longitude_deg, 0.0)
         return MissionItem(

@@ -68,7 +68,7 @@ class Px4Mode(enum.Enum):
         return self.value[0] == MainMode.AUTO
 
     @classmethod
-    def from_main_sub(cls, main: int, sub: int) -> "Px4Mode | None":
+    def from_main_sub(cls, main: int, sub: int) -> Px4Mode | None:
         """Decode DO_SET_MODE's param2/param3; ``None`` for a mode PX4 would not know."""
         main, sub = int(main), int(sub)
         if main == MainMode.AUTO and sub == 0:
@@ -80,7 +80,7 @@ class Px4Mode(enum.Enum):
         return None
 
     @classmethod
-    def from_custom_mode(cls, custom_mode: int) -> "Px4Mode | None":
+    def from_custom_mode(cls, custom_mode: int) -> Px4Mode | None:
         return cls.from_main_sub((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
 
 

@@ -16,8 +16,8 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, Point
 
-from mission.errors import InvalidCoordinateError
 from flightstack.local_frame import LocalFrame
+from mission.errors import InvalidCoordinateError
 from mission.geodesy import WGS84, check_lat_lon, signed_turn_deg
 from mission.routing import Route, RouteLeg
 
@@ -111,7 +111,8 @@ def turn_by_turn(route: Route, straight_threshold_deg: float = 30.0) -> list[Cue
             turn = signed_turn_deg(_leg_bearings(previous)[1], bearings[0])
             same_way = way_label(previous) == way_label(leg)
             if not (abs(turn) <= straight_threshold_deg and (same_way or way_label(leg).startswith("the unnamed"))):
-                cues.append(Cue(along, turn, turn_word(turn, straight_threshold_deg), way_label(leg), float(leg.latitudes_deg[0]), float(leg.longitudes_deg[0])))
+                cues.append(Cue(along, turn, turn_word(turn, straight_threshold_deg), way_label(leg),
+                                float(leg.latitudes_deg[0]), float(leg.longitudes_deg[0])))
         if bearings is not None:
             previous = leg
         along += leg.length_m

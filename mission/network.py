@@ -18,8 +18,8 @@ import shapely
 import shapely.ops
 from shapely.geometry import Point
 
-from mission.errors import InvalidCoordinateError, MapLoadError
 from flightstack.local_frame import LocalFrame
+from mission.errors import InvalidCoordinateError, MapLoadError
 from mission.geodesy import WGS84, check_lat_lon
 from mission.osm_map import tag_values
 

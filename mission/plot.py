@@ -41,7 +41,8 @@ def plot_route(
         if blocked:
             ax.add_collection(LineCollection([segments[e] for e in blocked], colors="#d62728", linewidths=3.0, zorder=3, label="closed"))
         if original_route is not None:
-            ax.plot(original_route.longitudes_deg, original_route.latitudes_deg, "--", color="#ff7f0e", linewidth=2.0, zorder=4, label=f"first route ({original_route.length_m:.0f} m)")
+            ax.plot(original_route.longitudes_deg, original_route.latitudes_deg, "--", color="#ff7f0e", linewidth=2.0, zorder=4,
+                    label=f"first route ({original_route.length_m:.0f} m)")
         label = "re-planned route" if original_route is not None else "route"
         ax.plot(route.longitudes_deg, route.latitudes_deg, "-", color="#1f77b4", linewidth=2.5, zorder=5, label=f"{label} ({route.length_m:.0f} m)")
         if len(route.latitudes_deg):

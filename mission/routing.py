@@ -23,9 +23,9 @@ import numpy as np
 from mission.errors import InvalidCoordinateError, NoRouteError, PointOffMapError
 from mission.geodesy import check_lat_lon, signed_turn_deg
 from mission.network import SnappedPoint, WalkNetwork
-from perception.vip_model import VipModel
 from mission.search import CsrSearchGraph, SearchResult
 from mission.walkability import CostModel, is_major_road, turn_penalty_m, way_factor
+from perception.vip_model import VipModel
 
 ALGORITHMS = ("dijkstra", "astar")
 DEFAULT_MAX_SNAP_DISTANCE_M = 50.0

@@ -76,15 +76,15 @@ class CostModel:
     weights: WalkabilityWeights | None = None
 
     @staticmethod
-    def distance() -> "CostModel":
+    def distance() -> CostModel:
         return CostModel("distance", None)
 
     @staticmethod
-    def walkable(weights: WalkabilityWeights | None = None) -> "CostModel":
+    def walkable(weights: WalkabilityWeights | None = None) -> CostModel:
         return CostModel("walkable", weights or WalkabilityWeights())
 
     @staticmethod
-    def named(name: str) -> "CostModel":
+    def named(name: str) -> CostModel:
         if name == "distance":
             return CostModel.distance()
         if name == "walkable":

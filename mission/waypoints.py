@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from shapely.geometry import LineString
 
-from mission.errors import InvalidCoordinateError
 from flightstack.local_frame import LocalFrame
+from mission.errors import InvalidCoordinateError
 from mission.geodesy import WGS84, segment_lengths_m
 from mission.routing import Route
 

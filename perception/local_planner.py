@@ -33,8 +33,8 @@ import numpy as np
 from perception.camera import CameraModel
 from perception.smoothing import DecisionSmoother
 from perception.tracking import ApproachRateEstimator
-from perception.vip_model import VipModel
 from perception.types import Detection, Heading, Level, LocalDecision, Observation, ObstacleAssessment, RoadEdge
+from perception.vip_model import VipModel
 
 
 @dataclass(frozen=True)

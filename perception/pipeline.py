@@ -168,7 +168,8 @@ class PerceptionPipeline:
         image = frame.image_bgr if from_sim else frame
         if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
             raise ValueError("expected an 8-bit BGR image (H, W, 3)")
-        cam = self.camera if (image.shape[1], image.shape[0]) == (self.camera.width_px, self.camera.height_px) else self.camera.scaled(image.shape[1], image.shape[0])
+        native = (image.shape[1], image.shape[0]) == (self.camera.width_px, self.camera.height_px)
+        cam = self.camera if native else self.camera.scaled(image.shape[1], image.shape[0])
         if from_sim:
             cam = frame.camera
             position = frame.drone_position_ned_m if drone_position_ned_m is None else drone_position_ned_m

@@ -35,8 +35,8 @@ from sitl.world import (
     SceneObject,
     Sphere,
     World,
-    vip as make_vip,
 )
+from sitl.world import vip as make_vip
 
 SKY_BGR = np.array([235, 206, 170], dtype=np.float32)  # pale blue, BGR
 GRASS_RGB = (76, 128, 52)

@@ -32,9 +32,9 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import development
 
-from sitl.ground_station import GroundStation
-from flightstack.px4_modes import Px4Mode
 from flightstack.param_encoding import MAV_PARAM_TYPE_INT32, decode_param_value, encode_param_value
+from flightstack.px4_modes import Px4Mode
+from sitl.ground_station import GroundStation
 
 M = development  # mavutil.mavlink's constants, with CURRENT_MODE (436), which the default dialect lacks
 

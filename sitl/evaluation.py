@@ -35,12 +35,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from perception.camera import CameraModel
+from controllers.follow_quality import behind_angle_deg, yaw_error_deg
 from controllers.follower import Follower, FollowerConfig, VehicleKinematics
 from controllers.geometry import derive_band
 from controllers.smoothing import MotionLimits
-from controllers.follow_quality import behind_angle_deg, yaw_error_deg
 from controllers.vip_estimator import VipEstimator
+from perception.camera import CameraModel
 
 __all__ = [
     "PX4_FOLLOW_ME_1HZ",
@@ -390,11 +390,11 @@ def plot_runs(logs: list[RunLog], metrics: list[dict], path: str, title: str = "
     ax.set_title("top view")
     ax.legend(fontsize=8)
     series = [
-        ("horizontal distance (m)", lambda l: np.linalg.norm(l.drone_p[:, :2] - l.vip_p[:, :2], axis=1), axes[0, 1]),
-        ("height above ground (m)", lambda l: l.vip_p[:, 2] - l.drone_p[:, 2], axes[0, 2]),
+        ("horizontal distance (m)", lambda run: np.linalg.norm(run.drone_p[:, :2] - run.vip_p[:, :2], axis=1), axes[0, 1]),
+        ("height above ground (m)", lambda run: run.vip_p[:, 2] - run.drone_p[:, 2], axes[0, 2]),
         ("angle off behind (deg)", _behind_angle, axes[1, 0]),
         ("yaw error to VIP (deg)", _yaw_error, axes[1, 1]),
-        ("horizontal jerk (m/s^3)", lambda l: np.append(np.linalg.norm(np.diff(l.drone_a[:, :2], axis=0), axis=1) / np.diff(l.t), np.nan), axes[1, 2]),
+        ("horizontal jerk (m/s^3)", lambda run: np.append(np.linalg.norm(np.diff(run.drone_a[:, :2], axis=0), axis=1) / np.diff(run.t), np.nan), axes[1, 2]),
     ]
     for label, fn, a in series:
         for log, c in zip(logs, colours):

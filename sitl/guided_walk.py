@@ -30,15 +30,15 @@ from pathlib import Path
 import numpy as np
 
 from controllers.autopilot_limits import read_autopilot_limits, with_autopilot_gains
-from perception.camera import CameraModel
 from controllers.follower import FOLLOW, Follower, FollowerConfig, VehicleKinematics
-from perception.vip_model import VipModel
+from flightstack.local_frame import LocalFrame
 from mission.cues import RouteTracker, turn_by_turn
 from mission.errors import MissionError
-from flightstack.local_frame import LocalFrame
 from mission.osm_map import load_walk_graph
 from mission.routing import Route, RoutePlanner
 from mission.waypoints import route_waypoints
+from perception.camera import CameraModel
+from perception.vip_model import VipModel
 
 log = logging.getLogger(__name__)
 

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.angles import wrap_pi
-
 from sitl.px4_params import ParameterStore
 from sitl.vehicle_model import GRAVITY_M_S2
 
@@ -78,7 +77,7 @@ class PositionControlGains:
     yaw_rate_max_rad_s: float = math.radians(200.0)  # MC_YAWRATE_MAX
 
     @classmethod
-    def from_params(cls, params: ParameterStore) -> "PositionControlGains":
+    def from_params(cls, params: ParameterStore) -> PositionControlGains:
         def g(name: str, default: float) -> float:
             return params.get(name) if name in params else default
         d = cls()

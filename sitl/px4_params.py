@@ -22,8 +22,6 @@ from importlib import resources
 from flightstack.param_encoding import (
     MAV_PARAM_TYPE_INT32,
     MAV_PARAM_TYPE_REAL32,
-    decode_param_value,
-    encode_param_value,
 )
 
 # Parameters PX4 has that are not in the recording but that the mock uses.

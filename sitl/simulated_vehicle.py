@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.angles import wrap_pi
-
 from sitl.position_control import ControlOutput, PositionControlGains, PositionController, TrajectorySetpoint
 from sitl.px4_params import ParameterStore
 from sitl.vehicle_model import AirframeParams, MulticopterModel, TruthState, WindModel
@@ -38,7 +37,7 @@ class VehicleLimits:
     mpc_tiltmax_air_deg: float
 
     @classmethod
-    def from_params(cls, params: ParameterStore) -> "VehicleLimits":
+    def from_params(cls, params: ParameterStore) -> VehicleLimits:
         return cls(
             mpc_xy_vel_max_m_s=params["MPC_XY_VEL_MAX"],
             mpc_xy_cruise_m_s=params["MPC_XY_CRUISE"],

@@ -167,8 +167,6 @@ async def _leave_holding(vehicle) -> None:
 
 async def _follow(args: argparse.Namespace) -> int:
     from controllers.autopilot_limits import with_autopilot_gains
-    from flightstack.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
-    from flightstack.follow_target import FollowTargetReceiver
     from controllers.follower import (
         STOP,
         VIP_LOST,
@@ -177,6 +175,8 @@ async def _follow(args: argparse.Namespace) -> int:
         VehicleKinematics,
     )
     from flightstack import FlightstackError, Vehicle
+    from flightstack.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
+    from flightstack.follow_target import FollowTargetReceiver
     from flightstack.local_frame import LocalFrame
 
     stop = asyncio.Event()

@@ -48,10 +48,10 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     from tqdm import tqdm
 
-    from perception.camera import CameraModel
     from perception.annotate import annotate
-    from perception.detectors.base import ModelFileMissing
+    from perception.camera import CameraModel
     from perception.depth.calibration import CalibrationError
+    from perception.detectors.base import ModelFileMissing
     from perception.pipeline import PerceptionPipeline, PipelineConfig, PipelineConfigError
 
     synthetic = args.source.startswith("synthetic:")

@@ -182,7 +182,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.block:
         for closure in args.block:
             edges = planner.block_near(closure.latitude_deg, closure.longitude_deg, closure.radius_m)
-            closed.append({"latitude_deg": closure.latitude_deg, "longitude_deg": closure.longitude_deg, "radius_m": closure.radius_m, "edges_closed": len(edges)})
+            closed.append({"latitude_deg": closure.latitude_deg, "longitude_deg": closure.longitude_deg,
+                           "radius_m": closure.radius_m, "edges_closed": len(edges)})
         route = planner.replan(args.replan_from or start, first)
         original = first
     cues = turn_by_turn(route)
@@ -208,7 +209,8 @@ def _run(args: argparse.Namespace) -> int:
         _write("GeoJSON", args.out, lambda: write_geojson(args.out, document))
     if args.plan:
         items = mission_items(waypoints, args.altitude, takeoff=True, return_to_launch=args.rtl)
-        plan = qgc_plan(items, float(waypoints.latitudes_deg[0]), float(waypoints.longitudes_deg[0]), cruise_speed_m_s=args.walking_speed, hover_speed_m_s=args.walking_speed)
+        plan = qgc_plan(items, float(waypoints.latitudes_deg[0]), float(waypoints.longitudes_deg[0]),
+                        cruise_speed_m_s=args.walking_speed, hover_speed_m_s=args.walking_speed)
         _write("QGroundControl plan", args.plan, lambda: write_qgc_plan(args.plan, plan))
     if args.gpx:
         tree = route_gpx(route, waypoints, cues)

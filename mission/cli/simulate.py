@@ -18,9 +18,9 @@ from mission.cli import UserError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from mission.cli.plan import parse_lat_lon as _lat_lon
     from perception.vip_model import VipModel
     from sitl.guided_walk import DEFAULT_DESTINATION, DEFAULT_START
-    from mission.cli.plan import parse_lat_lon as _lat_lon
 
     parser.add_argument("--from", dest="start", type=_lat_lon, default=DEFAULT_START, metavar="LAT,LON",
                         help=f"where the VIP starts (default {DEFAULT_START[0]},{DEFAULT_START[1]}, Aberdeen)")
@@ -28,7 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="destination (default: ~420 m away on the embedded map)")
     parser.add_argument("--block", type=_lat_lon, action="append", default=[], metavar="LAT,LON",
                         help="a closure on the way (barriers the camera sees; the drone re-plans); repeatable")
-    parser.add_argument("--speedup", type=float, default=2.0, help="simulated time runs K times faster (default 2; above ~4 the 2-core CPU starts to lag the control loop)")
+    parser.add_argument("--speedup", type=float, default=2.0,
+                        help="simulated time runs K times faster (default 2; above ~4 the 2-core CPU starts to lag the control loop)")
     parser.add_argument("--walking-speed", type=float, default=VipModel().walking_speed_m_s,
                         help="the VIP's walking speed, m/s: the simulated walker, the band's look-ahead and the planner's danger zone (default %(default)g)")
     parser.add_argument("--seed", type=int, default=0, help="seed for obstacles, noise and wind")

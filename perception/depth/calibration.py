@@ -45,7 +45,7 @@ class DepthCalibration:
         Path(path).write_text(json.dumps(self.to_json(), indent=2) + "\n")
 
     @classmethod
-    def load(cls, path: Path | str) -> "DepthCalibration":
+    def load(cls, path: Path | str) -> DepthCalibration:
         p = Path(path)
         if not p.is_file():
             raise CalibrationError(f"calibration file not found: {p}")

@@ -10,9 +10,9 @@ import time
 import numpy as np
 import pytest
 
+from mission.cli import UserError
 from mission.cli import follow as follow_cli
 from sitl.evaluation import PX4_FOLLOW_ME_10HZ
-from mission.cli import UserError
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -42,8 +42,8 @@ def _truth_figures(sender, legs: list, target_d: float = 5.0, target_h: float = 
     """PX4 Follow-Me's figures from the mock's ground truth and the walker, after the first 10 s of
     walking, by the bench's own definitions (``sitl.evaluation.follow_metrics``).  The truth
     carries no acceleration, so its jerk figures are NaN: the command's report gives the jerk."""
-    from sitl.evaluation import follow_metrics, log_from_truth
     from controllers.follower import FollowerConfig
+    from sitl.evaluation import follow_metrics, log_from_truth
 
     log = log_from_truth("follow", sender.truth, target_d, target_h)
     figures = follow_metrics(log, legs, settle_s=10.0, config=FollowerConfig(target_distance_m=target_d, target_height_m=target_h))
@@ -65,8 +65,8 @@ def test_follow_flies_the_px4_walk_and_beats_px4_follow_me(tmp_path, capsys):
     seed), so they are held to 10 % of PX4's.
     """
     from flightstack.local_frame import LocalFrame
-    from sitl import MockAutopilot, SitlConfig
     from flightstack.px4_modes import Px4Mode
+    from sitl import MockAutopilot, SitlConfig
     from sitl.target_sender import TargetSender
     from sitl.walker import px4_followme_walk
 
@@ -132,8 +132,8 @@ def test_mavsdk_follow_me_drives_follow_and_its_stop_holds_and_its_start_resumes
     the drone where it is (still in Offboard, the stream braking to a standstill); its start()
     makes the drone catch up with the walker and follow behind it again."""
     from flightstack.local_frame import LocalFrame
-    from sitl import MockAutopilot, SitlConfig
     from flightstack.px4_modes import Px4Mode
+    from sitl import MockAutopilot, SitlConfig
     from sitl.target_sender import TargetSender
     from sitl.walker import Walk
 

@@ -8,13 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from sitl.evaluation import (
-    PX4_FOLLOW_ME_10HZ,
-    PX4_FOLLOW_ME_NOISY,
-    follow_metrics,
-    plot_runs,
-    run_closed_loop,
-)
 from controllers.follower import (
     APPROACH,
     FOLLOW,
@@ -25,6 +18,13 @@ from controllers.follower import (
     VehicleKinematics,
 )
 from controllers.smoothing import MotionLimits
+from sitl.evaluation import (
+    PX4_FOLLOW_ME_10HZ,
+    PX4_FOLLOW_ME_NOISY,
+    follow_metrics,
+    plot_runs,
+    run_closed_loop,
+)
 from sitl.walker import Stop, Turn, Walk, px4_followme_walk
 
 FIGURES = ["distance_rms_m", "distance_min_m", "distance_max_m", "height_rms_m", "behind_angle_rms_deg",

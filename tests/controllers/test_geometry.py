@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from perception.camera import CameraModel
 from controllers.geometry import (
     PAPER_T_DETECT_S,
     BandConfig,
@@ -16,6 +15,7 @@ from controllers.geometry import (
     paper_segment,
     plot_band,
 )
+from perception.camera import CameraModel
 
 VIP = VipModel(height_m=1.7, walking_speed_m_s=1.2, t_react_s=1.5)  # the paper's numbers
 MARGIN = BandConfig().margin_px

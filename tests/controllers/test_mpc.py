@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from perception.camera import CameraModel
 from controllers.geometry import VipModel, derive_band
 from controllers.mpc import (
     KeepOutCircle,
@@ -16,6 +15,7 @@ from controllers.mpc import (
     MpcProblemInput,
     predict_vip_path,
 )
+from perception.camera import CameraModel
 
 BAND = derive_band(CameraModel(), VipModel())
 TARGET = BAND.largest_margin_point()

@@ -8,14 +8,14 @@ import math
 import numpy as np
 import pytest
 
+from controllers.follower import FollowerConfig
+from controllers.px4_follow_me import Px4FollowMeConfig, Px4FollowMeModel
 from sitl.evaluation import (
     PX4_FOLLOW_ME_1HZ,
     PX4_FOLLOW_ME_10HZ,
     follow_metrics,
     run_closed_loop,
 )
-from controllers.follower import FollowerConfig
-from controllers.px4_follow_me import Px4FollowMeConfig, Px4FollowMeModel
 from sitl.walker import px4_followme_walk
 
 

@@ -12,10 +12,10 @@ import math
 import numpy as np
 import pytest
 
-from sitl.evaluation import follow_metrics, run_closed_loop
 from controllers.follower import Follower, FollowerConfig
 from controllers.mpc import MpcFollower, MpcProblemInput
 from controllers.vip_estimator import VipEstimator, VipEstimatorConfig
+from sitl.evaluation import follow_metrics, run_closed_loop
 from sitl.walker import Turn, Walk, Walker, px4_followme_walk
 
 

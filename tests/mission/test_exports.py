@@ -17,7 +17,7 @@ from flightstack.mission_items import (
 )
 from mission.cues import turn_by_turn
 from mission.errors import InvalidCoordinateError
-from mission.export import mission_items, qgc_plan, route_mission_items, route_geojson, route_gpx, write_geojson, write_gpx, write_qgc_plan
+from mission.export import mission_items, qgc_plan, route_geojson, route_gpx, route_mission_items, write_geojson, write_gpx, write_qgc_plan
 from mission.waypoints import route_waypoints
 
 from .conftest import DEMO_DESTINATION, DEMO_START

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from flightstack.local_frame import LocalFrame
 from mission.cues import RouteTracker, count_turns, turn_by_turn
 from mission.errors import InvalidCoordinateError
-from flightstack.local_frame import LocalFrame
 from mission.geodesy import WGS84, bearing_deg, distance_m, signed_turn_deg
 from mission.waypoints import route_waypoints
 
@@ -56,7 +56,8 @@ def test_waypoints_are_spaced_and_framed_about_home(distance_planner):
     # the NED offsets agree with geodesic distance from home
     for i in (len(waypoints) // 3, len(waypoints) - 1):
         horizontal = float(np.hypot(waypoints.north_m[i], waypoints.east_m[i]))
-        assert horizontal == pytest.approx(distance_m(waypoints.latitudes_deg[0], waypoints.longitudes_deg[0], waypoints.latitudes_deg[i], waypoints.longitudes_deg[i]), rel=1e-3)
+        expected = distance_m(waypoints.latitudes_deg[0], waypoints.longitudes_deg[0], waypoints.latitudes_deg[i], waypoints.longitudes_deg[i])
+        assert horizontal == pytest.approx(expected, rel=1e-3)
     back = waypoints.frame.from_ned(waypoints.north_m, waypoints.east_m, waypoints.down_m)
     np.testing.assert_allclose(back[:, 0], waypoints.latitudes_deg, atol=1e-9)
     # a coarser spacing gives fewer points, but never drops the corners

@@ -81,8 +81,8 @@ def test_turn_penalties_are_costed_exactly_like_networkx_on_the_line_graph(netwo
     checked = 0
     while checked < 15:
         a, b = rng.sample(range(network.n_nodes), 2)
-        line.add_edges_from((("S", f, {"weight": walkable_planner.edge_cost[f]}) for f in network.out_edges[a]))
-        line.add_edges_from(((e, "T", {"weight": 0.0}) for e in network.in_edges[b]))
+        line.add_edges_from(("S", f, {"weight": walkable_planner.edge_cost[f]}) for f in network.out_edges[a])
+        line.add_edges_from((e, "T", {"weight": 0.0}) for e in network.in_edges[b])
         try:
             expected = nx.shortest_path_length(line, "S", "T", weight="weight")
         finally:

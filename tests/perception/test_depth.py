@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from perception.camera import CameraModel
 from mission.cli import main
+from perception.camera import CameraModel
 from perception.depth.calibration import CalibrationError, DepthCalibration, fit_depth_calibration
 from perception.depth.ground_plane import GroundPlaneDepth
 

@@ -8,12 +8,12 @@ import pytest
 from perception.camera import CameraModel
 from perception.local_planner import (
     PlannerConfig,
+    exclude_vip_pixels,
     free_space_widths,
     merge_intervals,
     obstacle_avoidance,
     partition_bounds,
     partition_mean_depth,
-    exclude_vip_pixels,
 )
 from perception.types import Detection, Observation
 

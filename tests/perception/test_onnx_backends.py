@@ -62,8 +62,8 @@ def test_onnx_segmentation_walkable_class_mask(tmp_path):
 
 
 def test_missing_onnx_files_name_the_path(tmp_path):
-    from perception.detectors.base import ModelFileMissing
     from perception.depth.midas import MidasOnnxDepth
+    from perception.detectors.base import ModelFileMissing
     from perception.segmentation import OnnxSemanticSegmenter
 
     for cls in (MidasOnnxDepth, OnnxSemanticSegmenter):

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from perception.detectors.vest import HazardVestDetector
-from sitl.ground_truth import GroundTruthDetector
 from sitl.camera import CameraNoise, SyntheticCamera
+from sitl.ground_truth import GroundTruthDetector
 from sitl.world import scenario_crowd
 
 

@@ -20,9 +20,9 @@ import time
 import numpy as np
 import pytest
 
-from mission.cli import follow as follow_cli
 from flightstack.local_frame import LocalFrame
 from flightstack.px4_modes import Px4Mode
+from mission.cli import follow as follow_cli
 from sitl.target_sender import TargetSender
 from sitl.walker import Walk, px4_followme_walk
 

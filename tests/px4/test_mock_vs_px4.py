@@ -17,8 +17,8 @@ from __future__ import annotations
 import pytest
 
 from sitl.differential import (
-    M,
     Divergence,
+    M,
     Outcome,
     arm_and_disarm,
     compare,

@@ -28,7 +28,7 @@ class SetpointStream:
             self.last_sent_s = time.monotonic()
             self._stop.wait(0.05)
 
-    def start(self) -> "SetpointStream":
+    def start(self) -> SetpointStream:
         self._thread.start()
         time.sleep(0.3)
         return self

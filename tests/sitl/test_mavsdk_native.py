@@ -14,7 +14,7 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.mission_raw import MissionItem as RawItem
 from mavsdk.plugins.offboard import OffboardError, PositionNedYaw
-from mavsdk.plugins.telemetry import Px4Mode, LandedState
+from mavsdk.plugins.telemetry import LandedState, Px4Mode
 
 from flightstack.px4_modes import Px4Mode as PxMode
 
@@ -67,7 +67,7 @@ async def _fly_square(system, altitude_m: float = 2.5) -> dict:
         await offboard.set_position_ned(PositionNedYaw(north, east, -down, 0.0))
         pv = await _wait(
             tel.subscribe_position_velocity_ned(),
-            lambda pv: math.hypot(pv.position.north_m - north, pv.position.east_m - east) < 0.5,
+            lambda pv, north=north, east=east: math.hypot(pv.position.north_m - north, pv.position.east_m - east) < 0.5,
             60,
         )
         corners.append((pv.position.north_m, pv.position.east_m))

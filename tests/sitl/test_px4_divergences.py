@@ -18,8 +18,8 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from pymavlink import mavutil
 
+from flightstack.px4_modes import AutoSubMode, MainMode, Px4Mode
 from sitl import setpoint_receiver
-from flightstack.px4_modes import AutoSubMode, Px4Mode, MainMode
 
 M = mavutil.mavlink
 ACCEPTED, UNSUPPORTED = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_UNSUPPORTED
@@ -55,7 +55,7 @@ class _MaskStream:
                 0, self._gcs.target_system, 1, M.MAV_FRAME_LOCAL_NED, self._mask, *self._target, 0, 0, 0, 0, 0, 0, 0, 0)
             self._stop.wait(0.05)
 
-    def __enter__(self) -> "_MaskStream":
+    def __enter__(self) -> _MaskStream:
         self._thread.start()
         time.sleep(0.3)
         return self

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from flightstack.mission_items import MissionItem
+from flightstack.px4_modes import Px4Mode
 from sitl import MockAutopilot, SitlConfig
 from sitl.position_control import TrajectorySetpoint
-from flightstack.px4_modes import Px4Mode
 from sitl.simulated_vehicle import SimulatedVehicle
 from sitl.vehicle_model import GRAVITY_M_S2, MulticopterModel, WindModel
 

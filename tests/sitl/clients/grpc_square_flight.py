@@ -44,7 +44,7 @@ async def main(port: int) -> dict:
         await drone.offboard.set_position_ned(PositionNedYaw(north, east, down, 0.0))
         pv = await wait_for(
             drone.telemetry.position_velocity_ned(),
-            lambda p: math.hypot(p.position.north_m - north, p.position.east_m - east) < 0.5, 60,
+            lambda p, north=north, east=east: math.hypot(p.position.north_m - north, p.position.east_m - east) < 0.5, 60,
         )
         corners.append([pv.position.north_m, pv.position.east_m])
     info["corners"] = corners
