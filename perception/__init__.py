@@ -9,8 +9,9 @@ Where things are:
 * ``detectors``: Yolo-Fastest (cv2.dnn), ONNX YOLOv8, ultralytics, hazard vest.
 * ``depth``: ground plane, PyDNet (LiteRT), MiDaS (ONNX), REV-to-metres calibration.
 * ``segmentation``: walkable-surface masks from an ONNX model.
-* ``synthetic``: backends that read ``sitl.camera`` ground truth.
-* ``pipeline``: the backends chosen by name, frame in, decision out.
+* ``camera``: the pinhole camera model (the sensor; the band and the simulator read it here).
+* ``vip_model``: the paper's model of the VIP (h'', x, t_detect, t_react, w, d'), read by every layer.
+* ``pipeline``: the backends chosen by name, frame in, decision out (``synthetic`` backends read a
+  ``types.SimulatedFrame``'s ground truth; the simulator implements it).
 * ``annotate``: frames in the paper's colours.
-* ``perceive_cli``, ``calibrate_cli``: ``buddydrone perceive`` and ``calibrate-depth``.
 """
