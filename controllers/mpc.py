@@ -13,7 +13,9 @@ to the VIP computed from the previous plan (also a linearisation).  A QP
 solves in about a millisecond (px4-facts: OSQP median 1.4 ms at N = 20; IPOPT
 13 ms), which leaves room for 10-20 Hz.
 
-Structure (built once in :meth:`MpcFollower.__init__`): decision vector
+Structure (built once in :meth:`MpcFollower.__init__`, by ``controllers.mpc_solver``
+from the model ``controllers.mpc_model``, the rows ``controllers.mpc_constraints`` and the
+cost ``controllers.mpc_cost``, laid out by ``controllers.mpc_layout``): decision vector
 ``z = [x_1..x_N, u_0..u_{N-1}, slacks]`` with ``x = (p_ned, v_ned, a_ned,
 yaw, yaw_rate)`` and ``u = (jerk_ned, yaw_acc)``; the parameters (current state,
 previous input, VIP position/velocity, reference heading, target (d, h'),
@@ -34,17 +36,16 @@ import math
 import time
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
 from controllers.geometry import Band
+from controllers.mpc_constraints import band_parameters, linearise_keep_out
+from controllers.mpc_cost import yaw_references
+from controllers.mpc_layout import BAND_ROWS, pack_parameters
+from controllers.mpc_model import NU, NX, range_directions, rollout_matrices
+from controllers.mpc_solver import build_qp, make_qp_solver
 
 __all__ = ["BAND_ROWS", "KeepOutCircle", "MpcConfig", "MpcFollower", "MpcProblemInput", "MpcResult", "predict_vip_path"]
-
-#: The band always has this many half-planes (``derive_band`` builds 10).
-BAND_ROWS = 10
-#: Number of sides of the polygons that approximate speed/acceleration discs.
-_POLY_SIDES = 8
 
 
 @dataclass(frozen=True)
@@ -82,12 +83,11 @@ class MpcConfig:
     weight_terminal_velocity: float = 4.0
     weight_terminal_accel: float = 4.0
     weight_terminal_yaw_rate: float = 20.0
-    # Matching the reference's velocity firmly (2.5, was 0.6 before the drag feed-forward) ends a
-    # catch-up without the along-track overshoot that kept the drone 0.5-0.9 m off the follow
-    # point for 3 s after the 90 deg turn (time back 7.3 -> 4.7 s at 10 Hz, 8.2 -> 5.1 s at 1 Hz)
-    # and lowers the jerk; the firmer range weight (5, was 3) holds the radius in the U-turn's
-    # orbit, which the velocity match alone let shrink to 3.6 m.
+    # (d - d*)^2, 1/m^2: holds the radius in an orbit (a U-turn), which position tracking and the
+    # velocity match alone let shrink (see "Tuning history" in docs/controllers.md)
     weight_range: float = 5.0
+    # |v - v_ref|^2, s^2/m^2: matching the reference point's velocity firmly ends a catch-up
+    # without along-track overshoot and lowers the jerk
     weight_velocity_match: float = 2.5
     weight_accel: float = 0.3
     weight_jerk: float = 1.0
@@ -102,8 +102,8 @@ class MpcConfig:
     osqp_eps: float = 1e-4
     fallback_plan_max_age_s: float = 0.5
     max_predicted_turn_rad: float = math.radians(45.0)  # a walker finishes turns; more overshoots their end
-    # the VIP's speed change is carried on this long (a stop seen coming: clean 10 Hz fixes, minimum
-    # distance 3.79 -> 3.91 m, distance RMS 0.37 -> 0.30 m on the PX4 walk; 0 switches it off)
+    # seconds the VIP's speed change is carried on in its prediction (a stop seen coming; 0
+    # switches it off)
     max_predicted_speed_change_s: float = 0.5
     match_reference_velocity: bool = True  # velocity cost against the reference point's velocity (False: the VIP's)
 
@@ -217,35 +217,6 @@ def predict_vip_path(position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray, h
     return pos, vel, heading_rad + turn
 
 
-def _step_matrices(dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """The plan's model over one step, x+ = A x + B u (exact ZOH: triple integrator in xyz with
-    jerk input, double integrator in yaw with yaw-acceleration input); state p, v, a, yaw, yaw rate."""
-    a = np.eye(11)
-    b = np.zeros((11, 4))
-    for i in range(3):
-        a[i, 3 + i], a[i, 6 + i], a[3 + i, 6 + i] = dt, dt**2 / 2, dt
-        b[i, i], b[3 + i, i], b[6 + i, i] = dt**3 / 6, dt**2 / 2, dt
-    a[9, 10] = dt
-    b[9, 3], b[10, 3] = dt**2 / 2, dt
-    return a, b
-
-
-def _rollout_matrices(n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """The horizon's states as linear maps of the start state and the inputs (_step_matrices):
-    states[1:] = P x0 + G u, flattened step by step."""
-    a, b = _step_matrices(dt)
-    nx, nu = b.shape
-    powers = [np.eye(nx)]
-    for _ in range(n):
-        powers.append(a @ powers[-1])
-    p_x0 = np.vstack(powers[1:])
-    g_u = np.zeros((n * nx, n * nu))
-    for k in range(n):
-        for i in range(k + 1):
-            g_u[k * nx:(k + 1) * nx, i * nu:(i + 1) * nu] = powers[k - i] @ b
-    return p_x0, g_u
-
-
 def _orbit_headings(inp: MpcProblemInput, psi_k: np.ndarray, rate_k: np.ndarray, t_k: np.ndarray,
                     previous_sign: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
     """The reference's headings and rates when the drone is round the VIP from "behind": an orbit.
@@ -281,15 +252,23 @@ def _orbit_headings(inp: MpcProblemInput, psi_k: np.ndarray, rate_k: np.ndarray,
     return heading0 + np.clip(gap, -limit, limit), np.where(clipped, np.sign(gap) * w_max, rate_k), sign
 
 
+@dataclass(frozen=True)
+class _Reference:
+    """One solve's prediction, rows per step k = 1..N: the VIP's position ``vip_k``, the unit
+    reference heading ``heads_k``, the target point ``ref_k`` and the velocity to match
+    ``ref_vel_k``; ``target`` = (d*, h'*, lateral*)."""
+
+    target: np.ndarray
+    vip_k: np.ndarray
+    heads_k: np.ndarray
+    ref_k: np.ndarray
+    ref_vel_k: np.ndarray
+
+
 def _clip_norm(rows: np.ndarray, limit: float) -> np.ndarray:
     """Scale each row (a horizontal vector) down to at most ``limit`` in norm."""
     norm = np.linalg.norm(rows, axis=1, keepdims=True)
     return rows * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
-
-
-def _unit_polygon(sides: int) -> np.ndarray:
-    angles = np.arange(sides) * 2 * math.pi / sides
-    return np.stack([np.cos(angles), np.sin(angles)], axis=1)
 
 
 class MpcFollower:
@@ -299,187 +278,20 @@ class MpcFollower:
         self.config = cfg = config or MpcConfig()
         if cfg.horizon_steps < 2 or cfg.step_s <= 0:
             raise ValueError("need horizon_steps >= 2 and step_s > 0")
-        n, m_obs = cfg.horizon_steps, cfg.max_obstacles
-        dt = cfg.step_s
-        nx, nu = 11, 4
-        self._nx, self._nu, self._n = nx, nu, n
-        self._rollout_x0, self._rollout_u = _rollout_matrices(n, dt)
-
-        # --- parameters -----------------------------------------------------------
-        x0 = ca.SX.sym("x0", nx)
-        u_prev = ca.SX.sym("u_prev", nu)
-        vip_path = ca.SX.sym("vip_path", 3, n)  # predicted VIP position at each step
-        vip_vel = ca.SX.sym("vip_vel", 3, n)  # predicted VIP velocity at each step
-        heads = ca.SX.sym("heads", 2, n)  # unit vector of the reference heading at each step
-        target = ca.SX.sym("target", 3)  # d*, h'*, lateral*
-        vip_h = ca.SX.sym("vip_h", 1)
-        band_a = ca.SX.sym("band_a", BAND_ROWS, 2)
-        band_b = ca.SX.sym("band_b", BAND_ROWS)
-        lat_max = ca.SX.sym("lat_max", 1)
-        yaw_ref = ca.SX.sym("yaw_ref", n)
-        n_circ = 1 + m_obs
-        circ_normal = ca.SX.sym("circ_normal", 2, n * n_circ)  # per step, per circle
-        circ_rhs = ca.SX.sym("circ_rhs", n * n_circ)  # normal . centre + radius
-        range_dir = ca.SX.sym("range_dir", 2, n)  # unit VIP -> drone, from the previous plan
-        params = [x0, u_prev, ca.vec(vip_path), ca.vec(vip_vel), ca.vec(heads), target, vip_h, ca.vec(band_a), band_b, lat_max, yaw_ref,
-                  ca.vec(circ_normal), circ_rhs, ca.vec(range_dir)]
-        self._param_sizes = [int(p.numel()) for p in params]
-        p_all = ca.vertcat(*params)
-
-        # --- decision variables ---------------------------------------------------------
-        xs = ca.SX.sym("x", nx, n)
-        us = ca.SX.sym("u", nu, n)
-        s_band = ca.SX.sym("s_band", n)
-        s_lat = ca.SX.sym("s_lat", n)
-        s_vel = ca.SX.sym("s_vel", n)
-        s_acc = ca.SX.sym("s_acc", n)
-        s_yaw = ca.SX.sym("s_yaw", n)
-        s_circ = ca.SX.sym("s_circ", n * n_circ)
-        slack_groups = {"band_m": s_band, "lateral_m": s_lat, "speed_m_s": s_vel, "accel_m_s2": s_acc,
-                        "yaw_rate_rad_s": s_yaw, "keep_out_m": s_circ}
-        z = ca.vertcat(ca.vec(xs), ca.vec(us), s_band, s_lat, s_vel, s_acc, s_yaw, s_circ)
-        self._nz = int(z.numel())
-        self._slack_slices: dict[str, slice] = {}
-        offset = nx * n + nu * n
-        for name, sym in slack_groups.items():
-            self._slack_slices[name] = slice(offset, offset + int(sym.numel()))
-            offset += int(sym.numel())
-
-        # --- dynamics (_step_matrices, with only their nonzeros as structure) ------------------
-        a_step, b_step = (ca.sparsify(ca.DM(m)) for m in _step_matrices(dt))
-
-        def f(x: ca.SX, u: ca.SX) -> ca.SX:
-            return ca.mtimes(a_step, x) + ca.mtimes(b_step, u)
-
-        g_eq, g_ineq, lb_ineq, ub_ineq = [], [], [], []
-        cost = 0
-        poly = _unit_polygon(_POLY_SIDES)
-        poly_scale = math.cos(math.pi / _POLY_SIDES)  # vertices on the disc: norm <= limit exactly
-        x_prev = x0
-        u_last = u_prev
-        inf = ca.inf
-
-        def within_polygon(vec: ca.SX, limit: float, slack) -> None:
-            """Horizontal norm of ``vec[0:2]`` <= limit (+ slack), as rows of the polygon."""
-            for c in poly:
-                g_ineq.append(c[0] * vec[0] + c[1] * vec[1] - slack)
-                lb_ineq.append(-inf)
-                ub_ineq.append(limit * poly_scale)
-        for k in range(n):
-            xk, uk = xs[:, k], us[:, k]
-            g_eq.append(xk - f(x_prev, uk))
-            vip_k = vip_path[:, k]
-            vip_v = vip_vel[:, k]
-            head = heads[:, k]
-            normal_lat = ca.vertcat(-head[1], head[0])
-            pk, vk = xk[0:3], xk[3:6]
-            rel = vip_k[0:2] - pk[0:2]
-            # horizontal range to the VIP, linearised along the previous plan's direction
-            # (a projection: exact at the linearisation point, a lower bound elsewhere)
-            d_k = -ca.dot(range_dir[:, k], rel)
-            hp_k = (vip_k[2] - pk[2]) - vip_h
-            lat_k = -ca.dot(normal_lat, rel)  # drone's offset to the VIP's right
-            # reference: the target point, moving with the VIP
-            ref_xy = vip_k[0:2] - target[0] * head + target[2] * normal_lat
-            ref_z = vip_k[2] - vip_h - target[1]
-            w_end = cfg.weight_terminal if k == n - 1 else 1.0
-            cost += w_end * (cfg.weight_position_xy * ca.sumsqr(pk[0:2] - ref_xy) + cfg.weight_position_z * (pk[2] - ref_z) ** 2)
-            cost += w_end * cfg.weight_range * (d_k - target[0]) ** 2
-            cost += cfg.weight_velocity_match * ca.sumsqr(vk - vip_v)
-            ak = xk[6:9]
-            if k == n - 1:  # end the plan settled: moving with the VIP, not accelerating
-                cost += cfg.weight_terminal_velocity * ca.sumsqr(vk - vip_v) + cfg.weight_terminal_accel * ca.sumsqr(ak)
-                cost += cfg.weight_terminal_yaw_rate * xk[10] ** 2 + cfg.weight_terminal * cfg.weight_yaw * (xk[9] - yaw_ref[k]) ** 2
-            cost += cfg.weight_accel * ca.sumsqr(ak) + cfg.weight_jerk * ca.sumsqr(uk[0:3])
-            cost += cfg.weight_yaw * (xk[9] - yaw_ref[k]) ** 2 + cfg.weight_yaw_rate * xk[10] ** 2
-            cost += cfg.weight_yaw_accel * (uk[3] ** 2 + (uk[3] - u_last[3]) ** 2)
-            # band rows: A [d, h'] <= b + s |a_i|
-            for i in range(BAND_ROWS):
-                row_norm = ca.sqrt(band_a[i, 0] ** 2 + band_a[i, 1] ** 2 + 1e-12)
-                g_ineq.append(band_a[i, 0] * d_k + band_a[i, 1] * hp_k - band_b[i] - s_band[k] * row_norm)
-                lb_ineq.append(-inf)
-                ub_ineq.append(0)
-            # lateral offset
-            g_ineq += [lat_k - s_lat[k], lat_k + s_lat[k]]
-            lb_ineq += [-inf, -lat_max]
-            ub_ineq += [lat_max, inf]
-            # speed polygon (soft) and vertical speed (soft)
-            within_polygon(vk, cfg.max_speed_xy_m_s, s_vel[k])
-            g_ineq += [vk[2] - s_vel[k], vk[2] + s_vel[k]]
-            lb_ineq += [-inf, -cfg.max_speed_up_m_s]
-            ub_ineq += [cfg.max_speed_down_m_s, inf]
-            g_ineq += [xk[10] - s_yaw[k], xk[10] + s_yaw[k]]
-            lb_ineq += [-inf, -cfg.max_yaw_rate_rad_s]
-            ub_ineq += [cfg.max_yaw_rate_rad_s, inf]
-            # acceleration: horizontal polygon and vertical box (soft: the stream's current
-            # acceleration may sit on the limit)
-            within_polygon(ak, cfg.max_accel_xy_m_s2, s_acc[k])
-            g_ineq += [ak[2] - s_acc[k], ak[2] + s_acc[k]]
-            lb_ineq += [-inf, -cfg.max_accel_z_m_s2]
-            ub_ineq += [cfg.max_accel_z_m_s2, inf]
-            # jerk: horizontal polygon, vertical and yaw-acceleration boxes (hard; u = 0 meets them)
-            within_polygon(uk, cfg.max_jerk_xy_m_s3, 0)
-            g_ineq += [uk[2], uk[3]]
-            lb_ineq += [-cfg.max_jerk_z_m_s3, -cfg.max_yaw_accel_rad_s2]
-            ub_ineq += [cfg.max_jerk_z_m_s3, cfg.max_yaw_accel_rad_s2]
-            # keep-out circles, linearised: n . p >= n . c + r - s
-            for j in range(n_circ):
-                idx = k * n_circ + j
-                g_ineq.append(ca.dot(circ_normal[:, idx], pk[0:2]) + s_circ[idx] - circ_rhs[idx])
-                lb_ineq.append(0)
-                ub_ineq.append(inf)
-            x_prev, u_last = xk, uk
-        all_slack = ca.vertcat(s_band, s_lat, s_vel, s_acc, s_yaw, s_circ)
-        # Exact (L1) penalties: the dynamic limits and the keep-out circles (collisions) weigh far
-        # more than the wishes (band, lateral offset), so they are met whenever they can be; a
-        # small L2 term keeps the QP strictly convex.
-        dyn_slack = ca.vertcat(s_vel, s_acc, s_yaw, s_circ)
-        cost += cfg.weight_slack_l1 * ca.sum1(all_slack) + cfg.weight_slack_l2 * ca.sumsqr(all_slack)
-        cost += cfg.weight_safety_slack_l1 * ca.sum1(dyn_slack)
-        # slacks >= 0
-        g_ineq.append(all_slack)
-        n_sl = int(all_slack.numel())
-        lb_ineq += [0] * n_sl
-        ub_ineq += [inf] * n_sl
-
-        g_all = ca.vertcat(*g_eq, *g_ineq)
-        n_eq = nx * n
-        lb = ca.vertcat(ca.SX.zeros(n_eq), *[v if isinstance(v, ca.SX) else ca.SX(v) for v in lb_ineq])
-        ub = ca.vertcat(ca.SX.zeros(n_eq), *[v if isinstance(v, ca.SX) else ca.SX(v) for v in ub_ineq])
-
-        hess, grad = ca.hessian(cost, z)
-        zero = ca.DM.zeros(self._nz)
-        a_mat = ca.jacobian(g_all, z)
-        g_at_zero = ca.substitute(g_all, z, zero)
-        grad_at_zero = ca.substitute(grad, z, zero)
-        if ca.depends_on(hess, z):
-            raise AssertionError("the cost must be quadratic in the decision variables")
-        # The Hessian depends on the range directions (a parameter), so it is evaluated per solve
-        # with a fixed sparsity, like the constraint matrix.
-        self._qp_data = ca.Function("qp_data", [p_all], [hess, grad_at_zero, a_mat, lb - g_at_zero, ub - g_at_zero])
-        self._hess_sparsity = hess.sparsity()
-        self._a_sparsity = a_mat.sparsity()
-        if cfg.qp_solver == "osqp":
-            opts = {
-                "error_on_fail": False,
-                "warm_start_primal": True,
-                "warm_start_dual": True,
-                "osqp": {
-                    "verbose": False, "eps_abs": cfg.osqp_eps, "eps_rel": cfg.osqp_eps,
-                    "max_iter": cfg.osqp_max_iter, "polish": False, "adaptive_rho": True,
-                },
-            }
-        else:  # other casadi conic plugins (bench comparisons): their defaults
-            opts = {"error_on_fail": False}
-            if cfg.qp_solver in ("qrqp", "qpoases"):
-                opts["print_iter" if cfg.qp_solver == "qrqp" else "printLevel"] = False if cfg.qp_solver == "qrqp" else "none"
-        self._solver = ca.conic("mpc", cfg.qp_solver, {"h": self._hess_sparsity, "a": self._a_sparsity}, opts)
-        self._n_circ = n_circ
+        n = cfg.horizon_steps
+        self._nx, self._nu, self._n = NX, NU, n
+        self._n_circ = 1 + cfg.max_obstacles  # the VIP's keep-out circle, then the obstacles
+        self._rollout_x0, self._rollout_u = rollout_matrices(n, cfg.step_s)
+        qp = build_qp(cfg, self._n_circ)
+        self._qp_data = qp.qp_data
+        self._hess_sparsity, self._a_sparsity = qp.hess_sparsity, qp.a_sparsity
+        self._nz, self._slack_slices, self._param_sizes = qp.n_z, qp.slack_slices, qp.param_sizes
+        self._solver = make_qp_solver(cfg, qp)
         self._z_warm: np.ndarray | None = None
         self._lam_a: np.ndarray | None = None
         self._lam_x: np.ndarray | None = None
         self._last_result: MpcResult | None = None
-        self._u_prev = np.zeros(nu)
+        self._u_prev = np.zeros(NU)
         self.solve_count = 0
         self.fallback_count = 0
         self._orbit_sign = 0.0  # the way the reference last went round the VIP (see _orbit_headings)
@@ -505,8 +317,24 @@ class MpcFollower:
     # --- solve ---------------------------------------------------------------------------
     def solve(self, inp: MpcProblemInput) -> MpcResult:
         """One MPC step.  Never returns a non-finite plan; see :class:`MpcResult`."""
-        cfg, n = self.config, self._n
         t_start = time.perf_counter()
+        rejected = self._reject_invalid(inp, t_start)
+        if rejected is not None:
+            return rejected
+        x0 = np.concatenate([inp.position_ned_m, inp.velocity_ned_m_s, inp.acceleration_ned_m_s2,
+                             [inp.yaw_rad, inp.yaw_rate_rad_s]]).astype(float)
+        ref = self._reference(inp)
+        p_vec = self._parameters(inp, x0, ref)
+        sol, zsol, status_text, ok = self._run_qp(p_vec, x0)
+        self.solve_count += 1
+        if not ok and not (np.all(np.isfinite(zsol)) and "inaccurate" in status_text):
+            return self._fallback_from_failure(inp, f"OSQP: {status_text}", t_start)
+        return self._accept(inp, x0, sol, zsol, status_text, ok, t_start)
+
+    def _reject_invalid(self, inp: MpcProblemInput, t_start: float) -> MpcResult | None:
+        """A brake plan for non-finite input (it would reach OSQP as NaN bounds), else None.
+
+        Without a finite vehicle state even once there is no plan to brake on: that raises."""
         state_ok = self._finite(inp.position_ned_m, inp.velocity_ned_m_s, inp.acceleration_ned_m_s2, inp.yaw_rad,
                                 inp.yaw_rate_rad_s, inp.time_s)
         vip_ok = self._finite(inp.vip_position_ned_m, inp.vip_velocity_ned_m_s, inp.vip_heading_rad, inp.vip_height_m,
@@ -518,14 +346,16 @@ class MpcFollower:
             return self._brake(inp, "invalid_input", "non-finite vehicle state: braking on the last plan", t_start)
         if not vip_ok:
             return self._brake(inp, "invalid_input", "non-finite VIP estimate or target: brake and hold", t_start)
+        return None
 
-        x0 = np.concatenate([inp.position_ned_m, inp.velocity_ned_m_s, inp.acceleration_ned_m_s2,
-                             [inp.yaw_rad, inp.yaw_rate_rad_s]]).astype(float)
+    def _reference(self, inp: MpcProblemInput) -> _Reference:
+        """The VIP's predicted path over the horizon and the target point's path and velocity
+        (updates the orbit's way round, see :func:`_orbit_headings`)."""
+        cfg, n = self.config, self._n
         vip_p = np.asarray(inp.vip_position_ned_m, dtype=float)
         vip_v = np.asarray(inp.vip_velocity_ned_m_s, dtype=float)
         target = np.array([inp.target_distance_m, inp.target_height_above_head_m, inp.lateral_offset_m])
-        dt = cfg.step_s
-        t_k = (np.arange(n) + 1) * dt
+        t_k = (np.arange(n) + 1) * cfg.step_s
         vip_k, vel_k, psi_k = predict_vip_path(vip_p, vip_v, inp.vip_heading_rad, inp.vip_turn_rate_rad_s, t_k,
                                                cfg.max_predicted_turn_rad, inp.vip_speed_change_m_s2,
                                                cfg.max_predicted_speed_change_s)
@@ -542,61 +372,30 @@ class MpcFollower:
         ref_vel_k = vel_k.copy()
         if cfg.match_reference_velocity:
             ref_vel_k[:, 0:2] -= rate_k[:, None] * (target[0] * normals_k + target[2] * heads_k)
+        return _Reference(target, vip_k, heads_k, ref_k, ref_vel_k)
+
+    def _parameters(self, inp: MpcProblemInput, x0: np.ndarray, ref: _Reference) -> np.ndarray:
+        """The QP's parameter vector: the reference, the band rows and the linearisations of the
+        keep-out circles, the range and the yaw about the previous plan (or the reference point
+        on a cold start)."""
+        cfg = self.config
         if self._z_warm is not None:
             xs_prev, _ = self._unpack(self._z_warm, x0)
             lin_k = xs_prev[1:, 0:3]
         else:
-            lin_k = ref_k
-
-        # band rows
-        if inp.band is not None:
-            if len(inp.band.b) != BAND_ROWS:
-                raise ValueError(f"band must have {BAND_ROWS} rows, got {len(inp.band.b)}")
-            band_a, band_b = inp.band.a, inp.band.b
-        else:
-            band_a, band_b = np.zeros((BAND_ROWS, 2)), np.ones(BAND_ROWS)
-
-        # keep-out circles: VIP (moving) + obstacles, linearised about lin_k
-        normals = np.zeros((2, n * self._n_circ))
-        rhs = np.full(n * self._n_circ, -1e6)
+            lin_k = ref.ref_k
+        band_a, band_b = band_parameters(inp.band)
         circles = [(None, cfg.vip_keep_out_radius_m)] + [((c.north_m, c.east_m), c.radius_m) for c in inp.obstacles[: cfg.max_obstacles]]
-        for j, (centre, radius) in enumerate(circles):
-            if radius <= 0:
-                continue
-            c_k = vip_k[:, 0:2] if centre is None else np.broadcast_to(np.asarray(centre, float), (n, 2))
-            away = lin_k[:, 0:2] - c_k
-            dist = np.linalg.norm(away, axis=1)
-            fallback_dir = ref_k[:, 0:2] - c_k
-            fb_norm = np.linalg.norm(fallback_dir, axis=1)
-            use_fb = dist < 1e-3
-            away[use_fb] = np.where(fb_norm[use_fb, None] > 1e-3, fallback_dir[use_fb], -heads_k[use_fb])
-            unit = away / np.linalg.norm(away, axis=1, keepdims=True)
-            idx = np.arange(n) * self._n_circ + j
-            normals[:, idx] = unit.T
-            rhs[idx] = np.sum(unit * c_k, axis=1) + radius
+        normals, rhs = linearise_keep_out(circles, ref.vip_k, lin_k, ref.ref_k, ref.heads_k, self._n_circ)
+        range_dir = range_directions(lin_k, ref.vip_k, ref.heads_k)
+        yaw_ref = yaw_references(ref.vip_k, lin_k, inp.vip_heading_rad, inp.yaw_rad)
+        return pack_parameters(x0, self._u_prev, ref.vip_k, ref.ref_vel_k, ref.heads_k, ref.target, inp.vip_height_m,
+                               band_a, band_b, cfg.max_lateral_offset_m, yaw_ref, normals, rhs, range_dir)
 
-        # range directions (VIP -> drone) about the linearisation point; behind the VIP if too close
-        away = lin_k[:, 0:2] - vip_k[:, 0:2]
-        dist = np.linalg.norm(away, axis=1)
-        away[dist < 0.5] = -heads_k[dist < 0.5]
-        range_dir = (away / np.linalg.norm(away, axis=1, keepdims=True)).T
-
-        # yaw references: bearing from the linearisation point to the VIP, unwrapped near current yaw
-        rel = vip_k[:, 0:2] - lin_k[:, 0:2]
-        bearing = np.arctan2(rel[:, 1], rel[:, 0])
-        close = np.linalg.norm(rel, axis=1) < 0.5
-        bearing[close] = inp.vip_heading_rad
-        yaw_ref = np.empty(n)
-        prev = inp.yaw_rad
-        for k in range(n):
-            prev = prev + math.remainder(bearing[k] - prev, 2 * math.pi)
-            yaw_ref[k] = prev
-
-        p_vec = np.concatenate([
-            x0, self._u_prev, vip_k.T.reshape(-1, order="F"), ref_vel_k.T.reshape(-1, order="F"),
-            heads_k.T.reshape(-1, order="F"), target, [inp.vip_height_m], band_a.reshape(-1, order="F"), band_b,
-            [cfg.max_lateral_offset_m], yaw_ref, normals.reshape(-1, order="F"), rhs, range_dir.reshape(-1, order="F"),
-        ])
+    def _run_qp(self, p_vec: np.ndarray, x0: np.ndarray) -> tuple[dict, np.ndarray, str, bool]:
+        """Evaluate the QP's matrices and solve it, warm-started from the shifted previous
+        solution and its multipliers.  Returns the raw solution, z, the solver's status and
+        whether it succeeded with a finite z."""
         hess, grad, a_mat, lba, uba = self._qp_data(p_vec)
         args = {"h": hess, "g": grad, "a": a_mat, "lba": lba, "uba": uba}
         if self._z_warm is not None:
@@ -609,9 +408,12 @@ class MpcFollower:
         zsol = np.asarray(sol["x"]).ravel()
         status_text = str(stats.get("return_status", ""))
         ok = bool(stats.get("success", False)) and np.all(np.isfinite(zsol))
-        self.solve_count += 1
-        if not ok and not (np.all(np.isfinite(zsol)) and "inaccurate" in status_text):
-            return self._fallback_from_failure(inp, f"OSQP: {status_text}", t_start)
+        return sol, zsol, status_text, ok
+
+    def _accept(self, inp: MpcProblemInput, x0: np.ndarray, sol: dict, zsol: np.ndarray, status_text: str, ok: bool,
+                t_start: float) -> MpcResult:
+        """The plan from a (possibly inaccurate) solution, re-integrated exactly; it becomes the
+        next warm start and the fallback plan."""
         xs, us = self._unpack(zsol, x0)
         xs, us = self._exact_rollout(x0, us)
         max_slack = {name: float(max(0.0, np.max(zsol[sl]))) for name, sl in self._slack_slices.items()}
@@ -625,7 +427,7 @@ class MpcFollower:
             jerks_ned_m_s3=us[:, 0:3], yaw_rad=xs[:, 9], yaw_rate_rad_s=xs[:, 10], max_slack=max_slack,
             solve_time_s=time.perf_counter() - t_start, message=status_text,
         )
-        result._step_s = dt
+        result._step_s = self.config.step_s
         self._last_result = result
         return result
 
