@@ -33,6 +33,7 @@ from sitl.evaluation import (
     PX4_FOLLOW_ME_1HZ,
     PX4_FOLLOW_ME_10HZ,
     PX4_FOLLOW_ME_NOISY,
+    FixStream,
     follow_metrics,
     plot_runs,
     run_closed_loop,
@@ -120,7 +121,7 @@ _MODEL_FIGURES = [k for k in PX4_FOLLOW_ME_10HZ if k != "height_rms_m"]
 
 
 def fix_phase_sweep(legs: list, config: FollowerConfig, phases: int = 10) -> dict:
-    """The 1 Hz column at ``phases`` phases of the fixes against the walk (run_closed_loop's fix_phase_s).
+    """The 1 Hz column at ``phases`` phases of the fixes against the walk (FixStream.phase_s).
 
     Why: at 1 Hz the figures hang on how far into a turn the first fix that shows it comes
     (a live FOLLOW_TARGET stream has any phase); one phase alone flatters or wrongs a follower.
@@ -131,7 +132,7 @@ def fix_phase_sweep(legs: list, config: FollowerConfig, phases: int = 10) -> dic
         per_phase = []
         for i in tqdm(range(phases), desc=f"1 Hz fix phases ({kind})", unit="run"):
             phase = i / phases
-            m = follow_metrics(run_closed_loop(kind, legs, seed=0, config=config, vip_rate_hz=1.0, fix_phase_s=phase),
+            m = follow_metrics(run_closed_loop(kind, legs, seed=0, config=config, fixes=FixStream(rate_hz=1.0, phase_s=phase)),
                                legs, config=config)
             lost = [k for k in _MODEL_FIGURES if not _beats(m[k], PX4_FOLLOW_ME_1HZ[k], k)]
             per_phase.append({"phase_s": phase, "figures": m, "lost": lost})
@@ -220,8 +221,7 @@ def main(argv: list[str] | None = None) -> int:
             ("px4 model 1 m noise", px4, "px4", 10.0, 1.0, None, None)]
     same_walk = {"mpc 5m/5m": "px4 model 10 Hz", "mpc 5m/5m 1 Hz": "px4 model 1 Hz", "mpc 5m/5m 1 m noise": "px4 model 1 m noise"}
     for name, cfg, kind, rate, noise, vel_noise, _ref in tqdm(runs, desc="closed-loop runs", unit="run"):
-        log = run_closed_loop(kind, legs, seed=0, config=cfg, vip_rate_hz=rate, vip_noise_m=noise,
-                              fix_velocity_noise_m_s=vel_noise)
+        log = run_closed_loop(kind, legs, seed=0, config=cfg, fixes=FixStream(rate_hz=rate, noise_m=noise, velocity_noise_m_s=vel_noise))
         log.name = name
         rows[name] = follow_metrics(log, legs, config=cfg)
         logs.append(log)

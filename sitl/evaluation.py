@@ -46,6 +46,7 @@ __all__ = [
     "PX4_FOLLOW_ME_1HZ",
     "PX4_FOLLOW_ME_10HZ",
     "PX4_FOLLOW_ME_NOISY",
+    "FixStream",
     "PdFollower",
     "RunLog",
     "behind_angle_deg",
@@ -140,43 +141,55 @@ class RunLog:
     mpc_solve_s: list = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class FixStream:
+    """How the VIP's position reaches the follower in a simulated run (FOLLOW_TARGET's stream).
+
+    ``rate_hz``: fixes per second.  ``noise_m``: horizontal position noise (std) added to
+    each fix; ``std_m``: the accuracy the fix claims (None: none claimed).
+    ``velocity_noise_m_s``: None sends positions only; a value sends each fix with the
+    walker's velocity plus that much noise (std, horizontal), as FOLLOW_TARGET does with
+    its velocity bit set (QGroundControl from a phone that reports its ground speed;
+    MAVSDK's follow_me sets only the position bit).  ``phase_s``: the first fix comes at 0,
+    the second at ``phase_s`` (in (0, 1/rate); 0: at 1/rate), then every 1/rate; at 1 Hz it
+    decides how far into a turn the first fix that shows it comes (a live stream has any
+    phase).  ``dropped_s = (t0, t1)`` withholds the fixes in that window (VIP-lost test).
+    """
+
+    rate_hz: float = 10.0
+    noise_m: float = 0.0
+    std_m: float | None = None
+    velocity_noise_m_s: float | None = None
+    phase_s: float = 0.0
+    dropped_s: tuple[float, float] | None = None
+
+
 def run_closed_loop(
     controller: str,
     legs: list,
     seed: int = 0,
-    vip_rate_hz: float = 10.0,
-    vip_noise_m: float = 0.0,
+    fixes: FixStream | None = None,
     config: FollowerConfig | None = None,
     start_offset_ned_m: tuple[float, float, float] = (4.0, 4.0, -5.0),
     extra_time_s: float = 5.0,
     max_time_s: float = 400.0,
-    drop_fixes: tuple[float, float] | None = None,
     progress: bool = False,
-    fix_std_m: float | None = None,
     autopilot_params: dict[str, float] | None = None,
-    fix_velocity_noise_m_s: float | None = None,
-    fix_phase_s: float = 0.0,
 ) -> RunLog:
     """Fly one walk in simulated time with ``controller`` = "mpc" or "pd".
 
     The drone starts hovering at ``start_offset_ned_m`` from the VIP (default:
     in front and to the right, so the approach must get around the VIP).
-    ``drop_fixes = (t0, t1)`` withholds the VIP fixes in that window (VIP-lost test).
+    ``fixes``: how the VIP's position reaches the follower (:class:`FixStream`; default 10 Hz, exact).
     ``autopilot_params``: PX4 parameters of the simulated vehicle other than the
     defaults (the follower takes its limits from them, as ``follow`` does).
-    ``fix_velocity_noise_m_s``: None sends positions only; a value sends each fix with
-    the walker's velocity plus that much noise (std, horizontal), as FOLLOW_TARGET does
-    with its velocity bit set (QGroundControl from a phone that reports its ground speed;
-    MAVSDK's follow_me sets only the position bit).
-    ``fix_phase_s``: the fixes' phase against the walk: the first fix comes at 0, the second at
-    ``fix_phase_s`` (in (0, 1/rate); 0: at 1/rate), then every 1/rate.  At 1 Hz it decides how
-    far into a turn the first fix that shows it comes (a live FOLLOW_TARGET stream has any phase).
     """
     from sitl.px4_params import ParameterStore
     from sitl.simulated_vehicle import SimulatedVehicle, TrajectorySetpoint
     from sitl.walker import Walker
 
     cfg = config or FollowerConfig()
+    fx = fixes or FixStream()
     rng = np.random.default_rng(seed + 1000)
     walker = Walker(list(legs), seed=seed)
     veh = SimulatedVehicle(seed=seed, params=ParameterStore(autopilot_params))
@@ -213,17 +226,17 @@ def run_closed_loop(
         if end_time is not None and t >= end_time:
             break
         if t >= next_fix - 1e-9:
-            next_fix = fix_phase_s if t == 0.0 and 0.0 < fix_phase_s < 1.0 / vip_rate_hz else t + 1.0 / vip_rate_hz
-            withheld = drop_fixes is not None and drop_fixes[0] <= t < drop_fixes[1]
+            next_fix = fx.phase_s if t == 0.0 and 0.0 < fx.phase_s < 1.0 / fx.rate_hz else t + 1.0 / fx.rate_hz
+            withheld = fx.dropped_s is not None and fx.dropped_s[0] <= t < fx.dropped_s[1]
             if not withheld:
-                fix = ws.position_ned_m + (rng.normal(0.0, vip_noise_m, 3) * np.array([1, 1, 0]) if vip_noise_m > 0 else 0.0)
+                fix = ws.position_ned_m + (rng.normal(0.0, fx.noise_m, 3) * np.array([1, 1, 0]) if fx.noise_m > 0 else 0.0)
                 vel = None
-                if fix_velocity_noise_m_s is not None:
-                    vel = ws.velocity_ned_m_s + rng.normal(0.0, fix_velocity_noise_m_s, 3) * np.array([1, 1, 0])
+                if fx.velocity_noise_m_s is not None:
+                    vel = ws.velocity_ned_m_s + rng.normal(0.0, fx.velocity_noise_m_s, 3) * np.array([1, 1, 0])
                 if controller == "px4":
                     ctl.observe_target(t, fix, vel)
                 else:
-                    ctl.observe_vip(t, fix, vel, fix_std_m)
+                    ctl.observe_vip(t, fix, vel, fx.std_m)
         s = veh.state
         kin = VehicleKinematics(t, s.position_ned_m.copy(), s.velocity_ned_m_s.copy(), float(s.yaw_rad))
         if controller == "mpc":

@@ -21,6 +21,7 @@ from controllers.smoothing import MotionLimits
 from sitl.evaluation import (
     PX4_FOLLOW_ME_10HZ,
     PX4_FOLLOW_ME_NOISY,
+    FixStream,
     follow_metrics,
     plot_runs,
     run_closed_loop,
@@ -110,7 +111,7 @@ def test_a_stop_between_1_hz_fixes_is_met_with_distance_in_reserve():
     mins = {}
     for share in (0.0, FollowerConfig().fix_gap_reserve_share):
         cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0, fix_gap_reserve_share=share)
-        log = run_closed_loop("mpc", legs, seed=0, config=cfg, vip_rate_hz=1.0)
+        log = run_closed_loop("mpc", legs, seed=0, config=cfg, fixes=FixStream(rate_hz=1.0))
         m = follow_metrics(log, legs, config=cfg)
         mins[share] = m["distance_min_m"]
         assert m["distance_max_m"] < 7.0
@@ -123,8 +124,8 @@ def test_a_vip_standing_from_the_start_is_not_circled(rate_hz):
     """No walk seen, no heading: the follow point stays where the drone is (it used to follow
     the raw velocity's direction: 6.4 m flown at 10 Hz, 13.9 m at 1 Hz, drone 5 m in front)."""
     cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
-    log = run_closed_loop("mpc", [Stop(30.0), Walk(10.0, 1.3)], seed=0, config=cfg, vip_rate_hz=rate_hz,
-                          start_offset_ned_m=(5.0, 0.0, -5.0), extra_time_s=1.0)
+    log = run_closed_loop("mpc", [Stop(30.0), Walk(10.0, 1.3)], seed=0, config=cfg, start_offset_ned_m=(5.0, 0.0, -5.0),
+                          extra_time_s=1.0, fixes=FixStream(rate_hz=rate_hz))
     standing = (log.t > 5.0) & (log.t < 30.0)
     flown = float(np.sum(np.linalg.norm(log.drone_v[standing, :2], axis=1)) * np.mean(np.diff(log.t)))
     assert flown < 0.5
@@ -139,7 +140,7 @@ def test_a_stop_told_seconds_late_still_leaves_room(seed):
     reserve's floor keeps the drone off (without it: 2.3 and 1.4 m on these seeds)."""
     legs = [Walk(20.0, 1.3), Stop(20.0), Walk(5.0, 1.3)]
     cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
-    log = run_closed_loop("mpc", legs, seed=seed, vip_rate_hz=1.0, vip_noise_m=1.0, config=cfg)
+    log = run_closed_loop("mpc", legs, seed=seed, config=cfg, fixes=FixStream(rate_hz=1.0, noise_m=1.0))
     stopped = np.array([i for i, _kind in log.vip_leg]) == 1
     assert np.linalg.norm(log.drone_p[stopped, :2] - log.vip_p[stopped, :2], axis=1).min() > 2.4
 
@@ -179,7 +180,7 @@ def test_fixes_that_carry_the_velocity_keep_the_distance_in_noisy_fixes():
     cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
     figures = {}
     for name, vel_noise in (("positions", None), ("positions + velocity", 0.3)):
-        log = run_closed_loop("mpc", legs, seed=0, vip_rate_hz=10.0, vip_noise_m=1.0, config=cfg, fix_velocity_noise_m_s=vel_noise)
+        log = run_closed_loop("mpc", legs, seed=0, config=cfg, fixes=FixStream(rate_hz=10.0, noise_m=1.0, velocity_noise_m_s=vel_noise))
         figures[name] = follow_metrics(log, legs, config=cfg)
     print("\n1 m noise, 10 Hz:", json.dumps({n: {k: round(m[k], 2) for k in FIGURES[:3]} for n, m in figures.items()}))
     with_vel, plain = figures["positions + velocity"], figures["positions"]
@@ -217,8 +218,8 @@ def test_a_drone_that_starts_in_front_goes_round_a_walker_coming_towards_it(rate
     (without the approach's orbit: closest 3.3 m at 10 Hz, 1.4 m at 1 Hz, where the walk's
     direction is known only from the second fix)."""
     cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
-    log = run_closed_loop("mpc", [Walk(20.0, 1.3)], seed=0, config=cfg, vip_rate_hz=rate_hz,
-                          start_offset_ned_m=(8.0, 0.0, -5.0), extra_time_s=2.0)  # 8 m ahead of the walker
+    log = run_closed_loop("mpc", [Walk(20.0, 1.3)], seed=0, config=cfg, start_offset_ned_m=(8.0, 0.0, -5.0),  # 8 m ahead of the walker
+                          extra_time_s=2.0, fixes=FixStream(rate_hz=rate_hz))
     horizontal = np.linalg.norm(log.drone_p[:, :2] - log.vip_p[:, :2], axis=1)
     reached = [e for e in log.events if e[1] == "state_change" and "approach -> follow" in e[2]]
     assert reached and reached[0][0] < 12.0  # and it still gets behind in good time
@@ -231,7 +232,7 @@ def test_a_drone_that_starts_in_front_goes_round_a_walker_coming_towards_it(rate
 
 def test_vip_lost_holds_climbs_reports_and_reacquires():
     legs = [Walk(45.0, 1.3), Turn(40.0, 30.0, 1.2), Walk(20.0, 1.2)]
-    log = run_closed_loop("mpc", legs, seed=2, drop_fixes=(20.0, 30.0))
+    log = run_closed_loop("mpc", legs, seed=2, fixes=FixStream(dropped_s=(20.0, 30.0)))
     kinds = [k for _t, k, _m in log.events]
     assert "vip_lost" in kinds and "vip_reacquired" in kinds
     t = log.t
@@ -294,7 +295,7 @@ def test_noisy_fixes_do_not_pass_into_the_motion():
     """PX4 Follow-Me with 10 Hz fixes and 1 m noise: jerk RMS/peak 4.2/12.3 m/s^3 (x6 the clean run)."""
     legs = [Walk(30.0, 1.3), Turn(90.0, 45.0, 1.2), Walk(20.0, 1.3), Stop(5.0), Walk(10.0, 1.2)]
     cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
-    log = run_closed_loop("mpc", legs, seed=4, vip_rate_hz=10.0, vip_noise_m=1.0, config=cfg)
+    log = run_closed_loop("mpc", legs, seed=4, config=cfg, fixes=FixStream(rate_hz=10.0, noise_m=1.0))
     m = follow_metrics(log, legs, config=cfg)
     print("\n10 Hz fixes with 1 m noise:", json.dumps({k: round(m[k], 2) for k in FIGURES}))
     assert m["jerk_rms_m_s3"] < 0.5 * PX4_FOLLOW_ME_NOISY["jerk_rms_m_s3"] and m["jerk_peak_m_s3"] < 4.0
@@ -309,7 +310,7 @@ def test_a_standing_walker_seen_through_noisy_fixes_does_not_drag_the_drone_arou
     cfg = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
     speeds = {}
     for kind in ("mpc", "px4"):
-        log = run_closed_loop(kind, legs, seed=0, vip_rate_hz=10.0, vip_noise_m=1.0, config=cfg)
+        log = run_closed_loop(kind, legs, seed=0, config=cfg, fixes=FixStream(rate_hz=10.0, noise_m=1.0))
         leg = np.array([i for i, _kind in log.vip_leg])
         t_stop = log.t[np.flatnonzero(leg == 1)[0]]
         standing = (leg == 1) & (log.t > t_stop + 3.0)  # the stop has been seen

@@ -13,6 +13,7 @@ from controllers.px4_follow_me import Px4FollowMeConfig, Px4FollowMeModel
 from sitl.evaluation import (
     PX4_FOLLOW_ME_1HZ,
     PX4_FOLLOW_ME_10HZ,
+    FixStream,
     follow_metrics,
     run_closed_loop,
 )
@@ -53,7 +54,7 @@ _FIVE_BY_FIVE = FollowerConfig(target_distance_m=5.0, target_height_m=5.0)
 @pytest.mark.parametrize("rate_hz, table", [(10.0, PX4_FOLLOW_ME_10HZ), (1.0, PX4_FOLLOW_ME_1HZ)])
 def test_on_the_bench_walk_the_model_reproduces_px4_s_behind_angle(rate_hz, table):
     legs = px4_followme_walk()
-    log = run_closed_loop("px4", legs, seed=0, config=_FIVE_BY_FIVE, vip_rate_hz=rate_hz)
+    log = run_closed_loop("px4", legs, seed=0, config=_FIVE_BY_FIVE, fixes=FixStream(rate_hz=rate_hz))
     m = follow_metrics(log, legs, config=_FIVE_BY_FIVE)
     # within a few degrees of what PX4 did on real PX4 SITL (19 / 98 at 10 Hz, 19 / 104 at 1 Hz)
     assert abs(m["behind_angle_rms_deg"] - table["behind_angle_rms_deg"]) < 4.0
@@ -63,6 +64,6 @@ def test_on_the_bench_walk_the_model_reproduces_px4_s_behind_angle(rate_hz, tabl
 
 def test_a_u_turn_below_one_metre_per_second_freezes_the_model_s_course():
     legs = px4_followme_walk(u_turn_speed_m_s=0.6)
-    log = run_closed_loop("px4", legs, seed=0, config=_FIVE_BY_FIVE, vip_rate_hz=10.0)
+    log = run_closed_loop("px4", legs, seed=0, config=_FIVE_BY_FIVE, fixes=FixStream(rate_hz=10.0))
     m = follow_metrics(log, legs, config=_FIVE_BY_FIVE)
     assert m["behind_angle_max_deg"] > 160.0  # the orbit waits until the walker is back above 1 m/s

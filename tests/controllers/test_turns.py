@@ -15,7 +15,7 @@ import pytest
 from controllers.follower import Follower, FollowerConfig
 from controllers.mpc import MpcFollower, MpcProblemInput
 from controllers.vip_estimator import VipEstimator, VipEstimatorConfig
-from sitl.evaluation import follow_metrics, run_closed_loop
+from sitl.evaluation import FixStream, follow_metrics, run_closed_loop
 from sitl.walker import Turn, Walk, Walker, px4_followme_walk
 
 
@@ -167,7 +167,7 @@ def test_on_1_hz_fixes_the_drone_swings_round_as_px4_does_and_smoother():
     tuning (SparseFixTuning and the estimator's lead), at the bench's fix phase the behind
     angle is PX4's (19 / 104 deg in px4-facts.md, a rounded figure; 18.8 / 101 here) and the
     jerk, distance and time back still beat PX4's 1 Hz column.  With the fixes half a second
-    off the bench's (fix_phase_s 0.5) the drone still swings round sooner and comes no closer
+    off the bench's (FixStream.phase_s 0.5) the drone still swings round sooner and comes no closer
     (behind 21.9 / 122 -> 20.2 / 110 deg, minimum distance 3.09 -> 3.20 m)."""
     legs = px4_followme_walk()
     runs = {}
@@ -176,7 +176,7 @@ def test_on_1_hz_fixes_the_drone_swings_round_as_px4_does_and_smoother():
             config = FollowerConfig(target_distance_m=5.0, target_height_m=5.0) if tuned else FollowerConfig(
                 target_distance_m=5.0, target_height_m=5.0, sparse_fix_tuning=None,
                 estimator=VipEstimatorConfig(sparse_turn_lead_max_s=0.0))
-            log = run_closed_loop("mpc", legs, seed=0, config=config, vip_rate_hz=1.0, fix_phase_s=phase)
+            log = run_closed_loop("mpc", legs, seed=0, config=config, fixes=FixStream(rate_hz=1.0, phase_s=phase))
             runs[phase, tuned] = follow_metrics(log, legs, config=config)
     for phase in (0.0, 0.5):
         m, plain = runs[phase, True], runs[phase, False]
