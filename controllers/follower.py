@@ -358,12 +358,15 @@ class Follower:
         if self.state in (VIP_LOST, STOP):
             if self._hold_target is None:
                 self._begin_hold(0.0)
+            assert self._hold_target is not None  # _begin_hold sets it
             self.smoother.set_target(self._hold_target, np.zeros(3), np.zeros(3), self._hold_yaw, 0.0)
         else:
             if t_s >= self._next_mpc_s - 1e-9:
                 self._next_mpc_s = t_s + 1.0 / cfg.mpc_rate_hz
                 self.estimator.advance_heading(t_s)
                 est = self.estimator.estimate(t_s)
+                # APPROACH or FOLLOW here: without an estimate the VIP was declared lost above
+                assert est is not None
                 self._run_mpc(t_s, est)
             self._aim_at_plan(t_s)
         # the learner compares the vehicle's velocity with the stream's (the position estimate
@@ -404,7 +407,10 @@ class Follower:
     def _mpc_for_fixes(self) -> MpcFollower:
         """The MPC for the fixes coming in (SparseFixTuning); a switch starts the other one cold,
         as its warm start belongs to a plan of seconds ago."""
-        mpc = self.sparse_fix_mpc if self._flies_sparse_fixes() else self.mpc
+        mpc = self.mpc
+        if self._flies_sparse_fixes():
+            assert self.sparse_fix_mpc is not None  # _flies_sparse_fixes checks it
+            mpc = self.sparse_fix_mpc
         if mpc is not self._mpc_in_use:
             mpc.reset()
             self._mpc_in_use = mpc
@@ -415,7 +421,9 @@ class Follower:
         if self.estimator.detects_turns:
             speed = self.config.orbit_speed_m_s
         elif self._flies_sparse_fixes():
-            speed = self.config.sparse_fix_tuning.orbit_speed_m_s
+            tuning = self.config.sparse_fix_tuning
+            assert tuning is not None  # sparse_fix_mpc, which _flies_sparse_fixes needs, exists only with one
+            speed = tuning.orbit_speed_m_s
         else:
             speed = None
         if speed is None and self.state == APPROACH:

@@ -205,10 +205,10 @@ class Band:
                     pts.append(x)
         if not pts:
             return np.zeros((0, 2))
-        pts = np.unique(np.round(np.array(pts), 9), axis=0)
-        c = pts.mean(axis=0)
-        order = np.argsort(np.arctan2(pts[:, 1] - c[1], pts[:, 0] - c[0]))
-        return pts[order]
+        verts = np.unique(np.round(np.array(pts), 9), axis=0)
+        c = verts.mean(axis=0)
+        order = np.argsort(np.arctan2(verts[:, 1] - c[1], verts[:, 0] - c[0]))
+        return verts[order]
 
 
 def _edge_tangents(camera: CameraModel, margin_px: float) -> tuple[float, float, float]:

@@ -195,6 +195,7 @@ class Px4FollowMeModel:
 
     def _update_filter(self, dt: float) -> None:
         est = self.estimator
+        assert est.pos is not None  # step() holds until the first target message
         if self._filter_pos is None:
             self._filter_pos, self._filter_rate = est.pos.copy(), est.vel.copy()
             return
@@ -230,6 +231,7 @@ class Px4FollowMeModel:
             return None
         self._update_filter(dt)
         pos, rate = self._filter_pos, self._filter_rate
+        assert pos is not None  # _update_filter sets it
         self.target_position_filtered = pos.copy()
         if (np.linalg.norm(rate[:2]) >= _COURSE_SPEED_DEADZONE_M_S and np.linalg.norm(est.vel[:2]) >= _COURSE_SPEED_DEADZONE_M_S):
             self._course_rad = math.atan2(rate[1], rate[0])

@@ -173,7 +173,7 @@ class VipEstimator:
         return self._heading is not None
 
     def reset(self) -> None:
-        self.__init__(self.config)
+        VipEstimator.__init__(self, self.config)
 
     @property
     def manoeuvre_share(self) -> float:
@@ -187,6 +187,7 @@ class VipEstimator:
         return cfg.quiet_accel_noise_m_s2 + (cfg.accel_noise_m_s2 - cfg.quiet_accel_noise_m_s2) * self.manoeuvre_share
 
     def _predict(self, t_s: float) -> None:
+        assert self._t is not None, "_predict before the first fix"
         dt = t_s - self._t
         if dt <= 0:
             return
@@ -387,6 +388,8 @@ class VipEstimator:
             self._heading_t, self._turn_rate = t_s, 0.0
             self._fast_heading, self._fast_rate = self._heading, 0.0
             return
+        # the fast filter starts wherever the slow one does, so it is set whenever the slow one is
+        assert self._fast_heading is not None
         dt = t_s - (self._heading_t if self._heading_t is not None else t_s)
         if dt <= 0.0:
             return
@@ -423,6 +426,7 @@ class VipEstimator:
 
     def _update_turn_detection(self, dt: float, walking: bool) -> None:
         cfg = self.config
+        assert self._heading is not None and self._fast_heading is not None  # from _update_heading
         gap = wrap_pi(self._fast_heading - self._heading)
         threshold = max(math.radians(cfg.turn_detect_min_deg), cfg.turn_detect_sigmas * math.sqrt(self._jitter_var))
         learning = walking and self.detects_turns
@@ -475,6 +479,7 @@ class VipEstimator:
         if self._heading is None:
             return None, 0.0
         # the fast filter starts wherever the slow one does, so it is set whenever the slow one is
+        assert self._fast_heading is not None
         share = self._turn_share
         gap = wrap_pi(self._fast_heading - self._heading)
         heading = wrap_pi(self._heading + share * gap)

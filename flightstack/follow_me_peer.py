@@ -158,7 +158,8 @@ class FollowMePeer:
         if command == mavlink.MAV_CMD_DO_SET_MODE:
             base, main, sub = (_whole(getattr(msg, f"param{i}", None)) for i in (1, 2, 3))
             mode = None
-            if None not in (base, main, sub) and base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            if (base is not None and main is not None and sub is not None
+                    and base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
                 mode = Px4Mode.from_main_sub(main, sub)
             if mode == Px4Mode.FOLLOW_TARGET or mode in _HOLD_MODES:
                 result = mavlink.MAV_RESULT_ACCEPTED

@@ -25,13 +25,13 @@ _URL = re.compile(r"^(udpin|udpout|tcpin|tcpout|udp|tcp)://[^:/\s]*:(\d{1,5})$|^
 
 def check_connection_url(url: str) -> str:
     """Return ``url`` if MAVSDK can use it, else raise :class:`ConnectionFailed` with an example."""
-    if not isinstance(url, str) or not _URL.match(url.strip()):
+    match = _URL.match(url.strip()) if isinstance(url, str) else None
+    if match is None:
         raise ConnectionFailed(
             f"unusable connection URL {url!r}: use udpin://0.0.0.0:14540 (PX4 SITL), "
             "udpout://HOST:PORT, tcpout://HOST:PORT or serial:///dev/ttyUSB0:57600"
         )
     url = url.strip()
-    match = _URL.match(url)
     port = match.group(2)
     if port is not None and not 0 < int(port) < 65536:
         raise ConnectionFailed(f"port out of range in {url!r}")

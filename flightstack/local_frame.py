@@ -13,6 +13,7 @@ One frame for everything that flies or maps: the route's waypoints and cues
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -74,7 +75,7 @@ class LocalFrame:
         """East/north/up metres -> latitude, longitude (degrees), AMSL altitude (m)."""
         return self.from_ned(north_m, east_m, -np.asarray(up_m, dtype=float))
 
-    def to_global(self, position_ned_m: ArrayLike) -> tuple[float, float, float]:
+    def to_global(self, position_ned_m: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
         """One NED point (3,) -> (latitude deg, longitude deg, AMSL altitude m) as floats."""
         north, east, down = (float(v) for v in position_ned_m)  # scalar path: the mock calls this every step
         lon, lat = self._to_global.transform(east, north)

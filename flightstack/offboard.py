@@ -123,19 +123,24 @@ async def send_setpoint(offboard, sp: Setpoint) -> None:
     """One setpoint through MAVSDK's offboard setters (degrees at this edge only)."""
     yaw_deg = math.degrees(sp.yaw_rad) if sp.yaw_rad is not None else 0.0
     kind = sp.kind
+    # sp.kind names exactly the parts that are set, so each branch's parts are not None
+    pos, vel, acc = sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2
     if kind == "position":
-        await offboard.set_position_ned(PositionNedYaw(*sp.position_ned_m, yaw_deg))
+        assert pos is not None
+        await offboard.set_position_ned(PositionNedYaw(*pos, yaw_deg))
     elif kind == "velocity":
-        await offboard.set_velocity_ned(VelocityNedYaw(*sp.velocity_ned_m_s, yaw_deg))
+        assert vel is not None
+        await offboard.set_velocity_ned(VelocityNedYaw(*vel, yaw_deg))
     elif kind == "acceleration":
-        await offboard.set_acceleration_ned(AccelerationNed(*sp.acceleration_ned_m_s2))
+        assert acc is not None
+        await offboard.set_acceleration_ned(AccelerationNed(*acc))
     elif kind == "position+velocity":
-        await offboard.set_position_velocity_ned(PositionNedYaw(*sp.position_ned_m, yaw_deg),
-                                                 VelocityNedYaw(*sp.velocity_ned_m_s, yaw_deg))
+        assert pos is not None and vel is not None
+        await offboard.set_position_velocity_ned(PositionNedYaw(*pos, yaw_deg), VelocityNedYaw(*vel, yaw_deg))
     elif kind == "position+velocity+acceleration":
+        assert pos is not None and vel is not None and acc is not None
         await offboard.set_position_velocity_acceleration_ned(
-            PositionNedYaw(*sp.position_ned_m, yaw_deg), VelocityNedYaw(*sp.velocity_ned_m_s, yaw_deg),
-            AccelerationNed(*sp.acceleration_ned_m_s2))
+            PositionNedYaw(*pos, yaw_deg), VelocityNedYaw(*vel, yaw_deg), AccelerationNed(*acc))
     else:  # make_setpoint never lets one through, but never send garbage
         raise SetpointRejected(f"unsupported setpoint kind {kind}")
 
@@ -199,7 +204,8 @@ class OffboardSession:
             raise
         if sp.yaw_rad is None:
             sp = Setpoint(sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2, self._last_yaw_rad)
-        self._last_yaw_rad = sp.yaw_rad  # type: ignore[assignment]
+        else:
+            self._last_yaw_rad = sp.yaw_rad
         self._latest = sp
         return sp
 
@@ -383,7 +389,9 @@ class OffboardSession:
             log.warning("offboard session stopped commanding: %s", reason)
 
     async def _watch_link(self) -> None:
-        queue = self._link.on_change()
+        link = self._link
+        assert link is not None  # started only with a link monitor
+        queue = link.on_change()
         try:
             while self.active:
                 event = await queue.get()
@@ -391,7 +399,7 @@ class OffboardSession:
                     self._stop_commanding(f"link lost ({event.silent_s:.1f} s without telemetry); PX4's failsafe takes over")
                     return
         finally:
-            self._link.forget(queue)
+            link.forget(queue)
 
     def _guard(self, sp: Setpoint) -> Setpoint:
         """A streamed velocity setpoint may carry the vehicle out of the fence over time: hold instead."""

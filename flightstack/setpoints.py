@@ -104,7 +104,7 @@ def _vector(name: str, value) -> Vector3 | None:
         raise SetpointRejected(f"{name} must have three components (north, east, down), got {len(vec)}")
     if not all(math.isfinite(v) for v in vec):
         raise SetpointRejected(f"{name} is not finite: {vec}")
-    return vec  # type: ignore[return-value]
+    return vec[0], vec[1], vec[2]
 
 
 def make_setpoint(position_ned_m=None, velocity_ned_m_s=None, acceleration_ned_m_s2=None, yaw_rad=None) -> Setpoint:
@@ -137,7 +137,9 @@ def check_setpoint(sp: Setpoint, fence: Geofence, reference_ned_m: Vector3, curr
         if abs(vd) > fence.max_vertical_speed_m_s:
             raise SetpointRejected(f"vertical speed {abs(vd):.2f} m/s over the limit of {fence.max_vertical_speed_m_s:g} m/s")
         if sp.position_ned_m is None and velocity_leaves_fence(sp.velocity_ned_m_s, fence, reference_ned_m, current_ned_m):
-            ahead = _ahead(current_ned_m, sp.velocity_ned_m_s, fence.velocity_lookahead_s)  # type: ignore[arg-type]
+            if current_ned_m is None:  # unsafe (velocity_leaves_fence), and no point to project from
+                raise SetpointRejected("velocity setpoint without a local position: the geofence cannot be checked")
+            ahead = _ahead(current_ned_m, sp.velocity_ned_m_s, fence.velocity_lookahead_s)
             raise SetpointRejected("velocity would leave the geofence within "
                                    f"{fence.velocity_lookahead_s:g} s: " + fence.describe_violation(ahead, reference_ned_m))
     if sp.acceleration_ned_m_s2 is not None:

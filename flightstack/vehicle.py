@@ -17,7 +17,7 @@ import time
 import weakref
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, replace
-from typing import Self
+from typing import Self, TypedDict
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
@@ -45,6 +45,14 @@ class GlobalOrigin:
     latitude_deg: float
     longitude_deg: float
     altitude_m: float
+
+
+class _OffboardChanges(TypedDict, total=False):
+    """The :class:`OffboardConfig` fields :meth:`Vehicle.offboard`'s keywords override."""
+
+    fence: Geofence
+    exit_action: ExitAction
+    rate_hz: float
 
 
 def _result_name(exc: BaseException) -> str | None:
@@ -269,7 +277,7 @@ class Vehicle:
         position and heading); ``exit_action`` ``"hold"`` (default) or ``"land"``.
         """
         cfg = config or OffboardConfig()
-        changes = {}
+        changes: _OffboardChanges = {}
         if fence is not None:
             changes["fence"] = fence
         if exit_action is not None:
