@@ -407,7 +407,7 @@ class MpcFollower:
         stats = self._solver.stats()
         zsol = np.asarray(sol["x"]).ravel()
         status_text = str(stats.get("return_status", ""))
-        ok = bool(stats.get("success", False)) and np.all(np.isfinite(zsol))
+        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(zsol)))
         return sol, zsol, status_text, ok
 
     def _accept(self, inp: MpcProblemInput, x0: np.ndarray, sol: dict, zsol: np.ndarray, status_text: str, ok: bool,
@@ -449,6 +449,7 @@ class MpcFollower:
     def _shifted_warm_start(self, x0: np.ndarray) -> np.ndarray:
         """Previous solution shifted one step (last step repeated): the usual MPC warm start."""
         n, nx, nu = self._n, self._nx, self._nu
+        assert self._z_warm is not None, "a warm start needs a previous solution"
         z = self._z_warm.copy()
         xs = z[: nx * n].reshape(n, nx)
         us = z[nx * n: nx * n + nu * n].reshape(n, nu)
@@ -498,6 +499,7 @@ class MpcFollower:
             yaw, yr = float(inp.yaw_rad), float(inp.yaw_rate_rad_s)
         else:
             last = self._last_result
+            assert last is not None, "_reject_invalid raises before braking without a plan"
             p, v, a, yaw, yr = last.state_at(inp.time_s if math.isfinite(inp.time_s) else last.time_s)
         ps, vs, accs, jerks, yaws, yrs = [p.copy()], [v.copy()], [a.copy()], [], [yaw], [yr]
         for _ in range(n):

@@ -10,7 +10,7 @@ and with it the QP's matrices, stay the same expression.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -97,7 +97,7 @@ def slack_penalty_terms(cfg: MpcConfig, var: QpVariables) -> list[ca.SX]:
 
 def total_cost(terms: list[ca.SX]) -> ca.SX:
     """The terms summed left to right (the order fixes the expression, see the module doc)."""
-    cost = 0
+    cost: Any = 0  # int 0 + SX: CasADi folds it away, so the expression is the terms' sum
     for term in terms:
         cost += term
     return cost

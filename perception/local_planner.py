@@ -50,17 +50,17 @@ class PlannerConfig:
     the VIP's w are rejected.
     """
 
-    n_partitions: int = 3
-    vip: VipModel = field(default_factory=VipModel)
-    warning_factor: float = 4.0
-    behind_tolerance_m: float = 0.5
-    obstacle_min_height_m: float = 0.15
-    depth_clip_m: float = 15.0
-    depth_stride_px: int = 2
-    road_edge_box_m: float = 0.5
-    road_edge_threshold: float = 127.5
-    hysteresis_frames: int = 3
-    approach_rate_smoothing: float = 0.5
+    n_partitions: int = 3  # Algorithm 1's left / centre / right; odd so the VIP's own partition is the centre
+    vip: VipModel = field(default_factory=VipModel)  # the guided person (d', w): the one model the band reads too
+    warning_factor: float = 4.0  # warn at 4 d' (about 11 m): time to slow down before a danger stop is needed
+    behind_tolerance_m: float = 0.5  # obstacles this far behind the VIP's feet still count (box and depth error)
+    obstacle_min_height_m: float = 0.15  # lower boxes are ground texture or a kerb shadow, not an obstacle
+    depth_clip_m: float = 15.0  # monocular depth beyond this is noise at 640x480; nothing that far decides a step
+    depth_stride_px: int = 2  # Algorithm 1 on every 2nd pixel: a quarter of the work, same partition means
+    road_edge_box_m: float = 0.5  # Algorithm 3's box beside the VIP's feet: one step sideways
+    road_edge_threshold: float = 127.5  # mask mean at or below half of 255: the walkable surface ends in that box
+    hysteresis_frames: int = 3  # a new heading must win 3 frames in a row (0.3 s at 10 Hz) so the cue does not flicker
+    approach_rate_smoothing: float = 0.5  # exponential smoothing of an obstacle's approach rate (per frame)
 
     def __post_init__(self) -> None:
         if self.n_partitions < 1 or self.n_partitions % 2 == 0:

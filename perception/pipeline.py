@@ -48,15 +48,17 @@ class PipelineConfigError(ValueError):
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    detector: str = "synthetic"
-    vip: str = "hazard-vest"
-    depth: str = "ground-truth"
-    segmentation: str = "synthetic"
-    tracker: str = "bytetrack"
-    depth_calibration: str | None = None
-    frame_rate_hz: float = 30.0
+    """The backend of each stage by name (the module docstring lists them) and the planner's tunables."""
+
+    detector: str = "synthetic"  # a simulator's ground truth: the default runs anywhere with no weights
+    vip: str = "hazard-vest"  # colour of the VIP's vest (HSV), no weights; real detection even in simulation
+    depth: str = "ground-truth"  # a simulator's depth; ground-plane or pydnet for real cameras
+    segmentation: str = "synthetic"  # a simulator's walkable mask; onnx-seg:PATH for real cameras
+    tracker: str = "bytetrack"  # ByteTrack ids make approach rates and stable warnings possible
+    depth_calibration: str | None = None  # a fitted relative-depth-to-metres file (buddydrone calibrate-depth)
+    frame_rate_hz: float = 30.0  # the camera's rate: the trackers' time step and plain images' clock
     walkable_classes: tuple[int, ...] = (1,)  # Cityscapes "sidewalk" for onnx-seg models
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)  # the local planner's tunables (Algorithms 1-3)
 
 
 @dataclass

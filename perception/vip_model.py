@@ -53,12 +53,12 @@ VIP_REACTION_TIME_S: float = 2.0
 class VipModel:
     """The person being guided: height, walking speed, reaction and the width they need (units in the names)."""
 
-    height_m: float = 1.7
-    walking_speed_m_s: float = 1.2
-    t_detect_s: float = PAPER_T_DETECT_S
-    t_react_s: float = VIP_REACTION_TIME_S
-    buffer_fraction: float = 0.05
-    required_width_m: float = 0.8
+    height_m: float = 1.7  # h'': an adult's height; the band keeps the head (and 2/3 of the body) in view
+    walking_speed_m_s: float = 1.2  # x of eq. 2: a guided VIP's pace (sighted adults walk 1.3-1.4 m/s)
+    t_detect_s: float = PAPER_T_DETECT_S  # eq. 2: the paper's four DNNs in series (90th percentile), 0.161 s
+    t_react_s: float = VIP_REACTION_TIME_S  # eq. 2: cue to reaction; the conservative 2.0 s (VIPs react slower)
+    buffer_fraction: float = 0.05  # d_buffer = 0.05 d', the paper's experiments
+    required_width_m: float = 0.8  # w: a walker with a long cane sweeps about shoulder width plus 0.1-0.2 m
 
     def __post_init__(self) -> None:
         for name in ("height_m", "t_detect_s", "t_react_s", "required_width_m"):

@@ -1,4 +1,4 @@
-"""The code stays clean: ruff over the repository (rules in pyproject.toml's ``[tool.ruff]``).
+"""The code stays clean: ruff over the repository, mypy over flightstack and controllers (pyproject.toml).
 
 Why a test: ``.ci/run`` runs the README's test command, so lint breaks the build
 the way a failing test does, and a contributor sees the findings in the same run.
@@ -27,4 +27,11 @@ def _tool(name: str) -> str:
 def test_ruff_finds_nothing():
     proc = subprocess.run([_tool("ruff"), "check", "--no-cache", "--output-format", "concise", "."],
                           cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
+
+
+def test_mypy_finds_nothing_in_flightstack_and_controllers(tmp_path):
+    # The packages that fly and decide how to fly are type-checked (pyproject.toml's [tool.mypy]).
+    proc = subprocess.run([_tool("mypy"), "--cache-dir", str(tmp_path / "mypy-cache")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600, check=False)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
