@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from pymavlink.dialects.v20 import development as mavlink
+
 from flightstack.px4_modes import Px4Mode
 from sitl.px4_params import ParameterStore
 from sitl.status import (
@@ -34,13 +36,13 @@ from sitl.status import (
     VehicleStatus,
 )
 
-# MAV_RESULT
-ACCEPTED = 0
-TEMPORARILY_REJECTED = 1
-DENIED = 2
-UNSUPPORTED = 3
-FAILED = 4
-IN_PROGRESS = 5
+# MAV_RESULT: commander's verdicts, which the receiver sends back as the COMMAND_ACK.
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED = mavlink.MAV_RESULT_DENIED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+FAILED = mavlink.MAV_RESULT_FAILED
+IN_PROGRESS = mavlink.MAV_RESULT_IN_PROGRESS
 
 # Modes that need a pilot's sticks; the mock has no RC or MANUAL_CONTROL source.
 MANUAL_MODES = {Px4Mode.MANUAL, Px4Mode.ALTCTL, Px4Mode.POSCTL, Px4Mode.STABILIZED, Px4Mode.ACRO}

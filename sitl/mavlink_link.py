@@ -39,7 +39,7 @@ class LinkStats:
 class _DatagramSink:
     """File-like object pymavlink writes packed messages into."""
 
-    def __init__(self, link: "MavlinkLink") -> None:
+    def __init__(self, link: MavlinkLink) -> None:
         self._link = link
 
     def write(self, data: bytes) -> None:

@@ -20,18 +20,9 @@ from pymavlink.dialects.v20 import development as mavlink
 
 from flightstack.mission_items import MissionItem
 from sitl.navigator import mission_item_supported
+from sitl.status import SEVERITY_CRITICAL, SEVERITY_WARNING
 
 log = logging.getLogger(__name__)
-
-MAV_MISSION_ACCEPTED = 0
-MAV_MISSION_ERROR = 1
-MAV_MISSION_UNSUPPORTED_FRAME = 2
-MAV_MISSION_UNSUPPORTED = 3
-MAV_MISSION_NO_SPACE = 4
-MAV_MISSION_INVALID = 5
-MAV_MISSION_INVALID_SEQUENCE = 13
-MAV_MISSION_DENIED = 14
-MAV_MISSION_OPERATION_CANCELLED = 15
 
 MAX_ITEMS = 500
 RETRY_INTERVAL_S = 0.25
@@ -70,7 +61,7 @@ class MissionProtocol:
         """Handle a mission message; True if it was one."""
         kind = msg.get_type()
         partner = (msg.get_srcSystem(), msg.get_srcComponent())
-        mission_type = getattr(msg, "mission_type", 0)
+        mission_type = getattr(msg, "mission_type", mavlink.MAV_MISSION_TYPE_MISSION)
         if kind == "MISSION_COUNT":
             self._start_upload(partner, int(msg.count), mission_type)
         elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
@@ -81,13 +72,13 @@ class MissionProtocol:
         elif kind == "MISSION_REQUEST_INT":
             self._send_item(partner, int(msg.seq), mission_type)
         elif kind == "MISSION_REQUEST":
-            self._ack(partner, MAV_MISSION_UNSUPPORTED, mission_type)
+            self._ack(partner, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)
         elif kind == "MISSION_CLEAR_ALL":
             self._upload = None
             self._store_items(mission_type, [])
-            self._ack(partner, MAV_MISSION_ACCEPTED, mission_type)
+            self._ack(partner, mavlink.MAV_MISSION_ACCEPTED, mission_type)
         elif kind == "MISSION_ACK":
-            if self._upload is not None and msg.type == MAV_MISSION_OPERATION_CANCELLED:
+            if self._upload is not None and msg.type == mavlink.MAV_MISSION_OPERATION_CANCELLED:
                 log.info("mission upload cancelled by the partner")
                 self._upload = None
         else:
@@ -104,7 +95,7 @@ class MissionProtocol:
             return
         if up.retries >= MAX_RETRIES:
             log.warning("mission upload timed out at item %d of %d", len(up.items), up.count)
-            self._announce(4, "Mission upload timed out")
+            self._announce(SEVERITY_WARNING, "Mission upload timed out")
             self._upload = None
             return
         up.retries += 1
@@ -115,10 +106,10 @@ class MissionProtocol:
         if count == 0:
             self._upload = None
             self._store_items(mission_type, [])
-            self._ack(partner, MAV_MISSION_ACCEPTED, mission_type)
+            self._ack(partner, mavlink.MAV_MISSION_ACCEPTED, mission_type)
             return
         if count < 0 or count > MAX_ITEMS:
-            self._ack(partner, MAV_MISSION_NO_SPACE, mission_type)
+            self._ack(partner, mavlink.MAV_MISSION_NO_SPACE, mission_type)
             return
         self._upload = _Upload(partner, mission_type, count)
         self._request(self._upload)
@@ -136,10 +127,10 @@ class MissionProtocol:
             self._request(up)  # out of order or duplicate: ask again for the one we need
             return
         item = _to_item(msg)
-        if item is None or not (up.mission_type != 0 or mission_item_supported(item)):
+        if item is None or not (up.mission_type != mavlink.MAV_MISSION_TYPE_MISSION or mission_item_supported(item)):
             log.warning("refusing mission upload: infeasible item %s", item or msg)
-            self._announce(2, "IGN MISSION_ITEM: Invalid item")
-            self._ack(partner, MAV_MISSION_UNSUPPORTED, up.mission_type)
+            self._announce(SEVERITY_CRITICAL, "IGN MISSION_ITEM: Invalid item")
+            self._ack(partner, mavlink.MAV_MISSION_UNSUPPORTED, up.mission_type)
             self._upload = None
             return
         up.items.append(item)
@@ -153,14 +144,14 @@ class MissionProtocol:
             # Normalise: exactly one current item (the first), as PX4 stores it.
             items = [MissionItem(**{**i.__dict__, "current": 1 if k == 0 else 0}) for k, i in enumerate(items)]
         self._store_items(up.mission_type, items)
-        self._ack(partner, MAV_MISSION_ACCEPTED, up.mission_type)
+        self._ack(partner, mavlink.MAV_MISSION_ACCEPTED, up.mission_type)
         self._upload = None
 
     # --- download --------------------------------------------------------------------------
     def _send_item(self, partner: tuple[int, int], seq: int, mission_type: int) -> None:
         items = self._get_items(mission_type)
         if not 0 <= seq < len(items):
-            self._ack(partner, MAV_MISSION_INVALID_SEQUENCE, mission_type)
+            self._ack(partner, mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type)
             return
         i = items[seq]
         self._send(
@@ -177,13 +168,13 @@ class MissionProtocol:
 def _to_item(msg: mavlink.MAVLink_message) -> MissionItem | None:
     try:
         if msg.get_type() == "MISSION_ITEM":
-            x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
+            x, y = round(msg.x * 1e7), round(msg.y * 1e7)
         else:
             x, y = int(msg.x), int(msg.y)
         params = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
         return MissionItem(
             int(msg.seq), int(msg.frame), int(msg.command), int(msg.current), int(msg.autocontinue),
-            *params, x, y, float(msg.z), int(getattr(msg, "mission_type", 0)),
+            *params, x, y, float(msg.z), int(getattr(msg, "mission_type", mavlink.MAV_MISSION_TYPE_MISSION)),
         )
     except (TypeError, ValueError, OverflowError) as exc:
         log.warning("undecodable mission item %s: %s", msg, exc)

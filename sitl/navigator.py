@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pymavlink.dialects.v20 import development as mavlink
 
 from flightstack.mission_items import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -31,11 +32,12 @@ from flightstack.mission_items import (
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_MISSION,
     MissionItem,
 )
+from flightstack.px4_modes import Px4Mode
 from sitl.geodesy import LocalFrame
 from sitl.position_control import TrajectorySetpoint
-from flightstack.px4_modes import Px4Mode
 from sitl.px4_params import ParameterStore
 from sitl.status import (
     LANDED_IN_AIR,
@@ -47,20 +49,29 @@ from sitl.status import (
 )
 from sitl.trajectory import AutoTrajectory, MotionLimits
 
-MAV_CMD_NAV_LOITER_TURNS = 18
-MAV_CMD_NAV_LOITER_TIME = 19
-MAV_CMD_NAV_LOITER_TO_ALT = 31
-MAV_CMD_NAV_DELAY = 93
+MAV_CMD_NAV_LOITER_TURNS = mavlink.MAV_CMD_NAV_LOITER_TURNS
+MAV_CMD_NAV_LOITER_TIME = mavlink.MAV_CMD_NAV_LOITER_TIME
+MAV_CMD_NAV_LOITER_TO_ALT = mavlink.MAV_CMD_NAV_LOITER_TO_ALT
+MAV_CMD_NAV_DELAY = mavlink.MAV_CMD_NAV_DELAY
 # Items PX4 flies to (a position), beyond NAV_WAYPOINT.
 POSITION_COMMANDS = {MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LOITER_TURNS, MAV_CMD_NAV_LOITER_TIME,
                      MAV_CMD_NAV_LOITER_TO_ALT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF}
 # "DO" and camera/gimbal items PX4 accepts in a mission; the mock has no payload, so they complete at once.
 PASS_THROUGH_COMMANDS = {
-    MAV_CMD_NAV_DELAY, 177, 183, 189, 195, 197, 201, 205, 206, 214, 1000, 1001, 2000, 2001, 2003, 2004, 2500, 2501,
-    530, 531, 532, 3000,
+    MAV_CMD_NAV_DELAY, mavlink.MAV_CMD_DO_JUMP, mavlink.MAV_CMD_DO_SET_SERVO, mavlink.MAV_CMD_DO_LAND_START,
+    mavlink.MAV_CMD_DO_SET_ROI_LOCATION, mavlink.MAV_CMD_DO_SET_ROI_NONE, mavlink.MAV_CMD_DO_SET_ROI,
+    mavlink.MAV_CMD_DO_MOUNT_CONTROL, mavlink.MAV_CMD_DO_SET_CAM_TRIGG_DIST, mavlink.MAV_CMD_DO_SET_CAM_TRIGG_INTERVAL,
+    mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
+    mavlink.MAV_CMD_IMAGE_START_CAPTURE, mavlink.MAV_CMD_IMAGE_STOP_CAPTURE, mavlink.MAV_CMD_DO_TRIGGER_CONTROL,
+    mavlink.MAV_CMD_CAMERA_TRACK_POINT, mavlink.MAV_CMD_VIDEO_START_CAPTURE, mavlink.MAV_CMD_VIDEO_STOP_CAPTURE,
+    mavlink.MAV_CMD_SET_CAMERA_MODE, mavlink.MAV_CMD_SET_CAMERA_ZOOM, mavlink.MAV_CMD_SET_CAMERA_FOCUS,
+    mavlink.MAV_CMD_DO_VTOL_TRANSITION,
 }
 # Supported mission item commands (others are refused at upload, like PX4's feasibility check).
 SUPPORTED_MISSION_COMMANDS = POSITION_COMMANDS | PASS_THROUGH_COMMANDS | {MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_DO_CHANGE_SPEED}
+# Frames a position item may use (global, float or integer coordinates).
+_POSITION_FRAMES = (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_INT,
+                    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 
 class Phase(enum.Enum):
@@ -231,9 +242,9 @@ class Navigator:
 
     def _item_target(self, status: VehicleStatus, item: MissionItem, position: np.ndarray) -> np.ndarray:
         home = status.home
-        if item.frame in (MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 3):
+        if item.frame in (MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT):
             alt_amsl = (home.altitude_amsl_m if home else self.frame.altitude_amsl_m) + item.z
-        elif item.frame in (MAV_FRAME_GLOBAL_INT, 0):
+        elif item.frame in (MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL):
             alt_amsl = item.z
         else:
             alt_amsl = self.frame.to_global(position)[2]
@@ -528,14 +539,12 @@ class Navigator:
 
 def mission_item_supported(item: MissionItem) -> bool:
     """PX4's mission feasibility at upload: RTL must be MAV_FRAME_MISSION, commands we know, finite fields."""
-    from flightstack.mission_items import MAV_FRAME_MISSION
-
     if item.command not in SUPPORTED_MISSION_COMMANDS:
         return False
     if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH and item.frame != MAV_FRAME_MISSION:
         return False
     if item.command in POSITION_COMMANDS:
-        if item.frame not in (0, 3, MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+        if item.frame not in _POSITION_FRAMES:
             return False
         if not (-900000000 <= item.x <= 900000000 and -1800000000 <= item.y <= 1800000000):
             return False

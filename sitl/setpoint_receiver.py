@@ -28,6 +28,9 @@ its streams) lets it be checked mask by mask.  What PX4 does:
 
 The mock adds guards of its own, which PX4 has not: infinite or absurd values
 and out-of-range coordinates are dropped with "Offboard setpoint ignored: ...".
+
+:class:`OffboardSetpoints` holds what :class:`~sitl.mavlink_receiver.MavlinkReceiver`
+last took from a client, for the autopilot's step to fly.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import development as mavlink
 
+from controllers.angles import wrap_pi
 from sitl.geodesy import LocalFrame
 from sitl.messages import quaternion_to_euler
 from sitl.position_control import TrajectorySetpoint
@@ -72,6 +76,30 @@ class AttitudeCommand:
     thrust: float
     attitude_rad: tuple[float, float, float] | None = None  # roll, pitch, yaw
     body_rates_rad_s: tuple[float, float, float] | None = None  # roll, pitch, yaw rate; NaN = not given
+
+
+@dataclass
+class OffboardSetpoints:
+    """What offboard clients last sent, as PX4's receiver publishes it for the controllers.
+
+    A position target (``trajectory_setpoint``) or an attitude with thrust (``vehicle_attitude_setpoint``),
+    body rates being flown from that attitude, and the count of messages not used.
+    """
+
+    position: TrajectorySetpoint | None = None
+    attitude: tuple[float, float, float, float] | None = None  # roll, pitch, yaw, thrust
+    rates: tuple[float, float, float] | None = None  # body rates being flown, if any
+    ignored: int = 0
+    warned_s: float = -math.inf
+
+    def attitude_step(self, dt: float) -> tuple[float, float, float, float]:
+        """The attitude to fly this step; body rates (the mock has no rate loop) move it on by rate x dt."""
+        roll, pitch, yaw, thrust = self.attitude
+        if self.rates is not None:
+            p, q, r = self.rates
+            roll, pitch, yaw = roll + p * dt, pitch + q * dt, wrap_pi(yaw + r * dt)
+            self.attitude = (roll, pitch, yaw, thrust)
+        return roll, pitch, yaw, thrust
 
 
 def _masked(values: tuple[float, float, float], mask: int, bits: tuple[int, int, int]) -> np.ndarray:

@@ -12,29 +12,22 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink.dialects.v20 import development as mavlink
 
 from flightstack.px4_modes import Px4Mode
 
-# MAV_LANDED_STATE
-LANDED_UNDEFINED = 0
-LANDED_ON_GROUND = 1
-LANDED_IN_AIR = 2
-LANDED_TAKEOFF = 3
-LANDED_LANDING = 4
+# MAV_LANDED_STATE and MAV_SEVERITY under short names: commander, navigator and the mavlink module share them.
+LANDED_UNDEFINED = mavlink.MAV_LANDED_STATE_UNDEFINED
+LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
+LANDED_IN_AIR = mavlink.MAV_LANDED_STATE_IN_AIR
+LANDED_TAKEOFF = mavlink.MAV_LANDED_STATE_TAKEOFF
+LANDED_LANDING = mavlink.MAV_LANDED_STATE_LANDING
 
-# MAV_STATE
-MAV_STATE_UNINIT = 0
-MAV_STATE_BOOT = 1
-MAV_STATE_STANDBY = 3
-MAV_STATE_ACTIVE = 4
-MAV_STATE_CRITICAL = 5
-
-# MAV_SEVERITY
-SEVERITY_EMERGENCY = 0
-SEVERITY_CRITICAL = 2
-SEVERITY_WARNING = 4
-SEVERITY_NOTICE = 5
-SEVERITY_INFO = 6
+SEVERITY_EMERGENCY = mavlink.MAV_SEVERITY_EMERGENCY
+SEVERITY_CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
+SEVERITY_WARNING = mavlink.MAV_SEVERITY_WARNING
+SEVERITY_NOTICE = mavlink.MAV_SEVERITY_NOTICE
+SEVERITY_INFO = mavlink.MAV_SEVERITY_INFO
 
 
 @dataclass
@@ -89,6 +82,16 @@ class VehicleStatus:
         self.nav_mode = mode
 
     @property
+    def time_us(self) -> int:
+        """Time since boot in microseconds (``time_usec`` fields)."""
+        return int(self.time_s * 1e6)
+
+    @property
+    def boot_ms(self) -> int:
+        """Time since boot in milliseconds, wrapped as ``time_boot_ms`` (uint32)."""
+        return int(self.time_s * 1000) & 0xFFFFFFFF
+
+    @property
     def in_air(self) -> bool:
         return self.landed_state in (LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING)
 
@@ -96,11 +99,11 @@ class VehicleStatus:
     def system_status(self) -> int:
         """HEARTBEAT system_status as PX4 sets it (UNINIT when the mode's requirements fail)."""
         if self.failsafe and self.armed:
-            return MAV_STATE_CRITICAL
+            return mavlink.MAV_STATE_CRITICAL
         if not (self.gps_ok and self.estimator_ok and self.home is not None):
-            return MAV_STATE_UNINIT
+            return mavlink.MAV_STATE_UNINIT
         if self.armed:
-            return MAV_STATE_ACTIVE
+            return mavlink.MAV_STATE_ACTIVE
         if self.nav_mode == Px4Mode.OFFBOARD and not self.offboard_signal:
-            return MAV_STATE_UNINIT
-        return MAV_STATE_STANDBY
+            return mavlink.MAV_STATE_UNINIT
+        return mavlink.MAV_STATE_STANDBY

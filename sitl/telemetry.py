@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from pymavlink.dialects.v20 import development as mavlink
+
 # Default rates (Hz) as recorded on PX4 SITL (SIH), disarmed on the ground.
 ONBOARD_LINK_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
@@ -61,16 +63,18 @@ GCS_LINK_RATES_HZ: dict[str, float] = {
     "SCALED_PRESSURE": 1.0,
 }
 
-# MAVLink message ids of the streams (for SET_MESSAGE_INTERVAL / REQUEST_MESSAGE).
+# MAVLink message ids of the streams and of the messages sent on request (SET_MESSAGE_INTERVAL / REQUEST_MESSAGE).
 MESSAGE_IDS: dict[str, int] = {
-    "HEARTBEAT": 0, "SYS_STATUS": 1, "SYSTEM_TIME": 2, "GPS_RAW_INT": 24, "ATTITUDE": 30,
-    "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32, "GLOBAL_POSITION_INT": 33, "MISSION_CURRENT": 42,
-    "VFR_HUD": 74, "ATTITUDE_TARGET": 83, "POSITION_TARGET_LOCAL_NED": 85, "HIGHRES_IMU": 105,
-    "TIMESYNC": 111, "ALTITUDE": 141, "BATTERY_STATUS": 147, "ESTIMATOR_STATUS": 230, "HOME_POSITION": 242,
-    "EXTENDED_SYS_STATE": 245, "ODOMETRY": 331, "CURRENT_MODE": 436, "GPS_GLOBAL_ORIGIN": 49,
-    "AUTOPILOT_VERSION": 148, "POSITION_TARGET_GLOBAL_INT": 87, "NAV_CONTROLLER_OUTPUT": 62,
-    "PROTOCOL_VERSION": 300, "AVAILABLE_MODES": 435, "DISTANCE_SENSOR": 132, "SCALED_PRESSURE": 29,
+    name: getattr(mavlink, "MAVLINK_MSG_ID_" + name)
+    for name in (
+        "HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "GPS_RAW_INT", "ATTITUDE", "ATTITUDE_QUATERNION",
+        "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "MISSION_CURRENT", "VFR_HUD", "ATTITUDE_TARGET",
+        "POSITION_TARGET_LOCAL_NED", "HIGHRES_IMU", "TIMESYNC", "ALTITUDE", "BATTERY_STATUS", "ESTIMATOR_STATUS",
+        "HOME_POSITION", "EXTENDED_SYS_STATE", "ODOMETRY", "CURRENT_MODE", "GPS_GLOBAL_ORIGIN", "AUTOPILOT_VERSION",
+        "POSITION_TARGET_GLOBAL_INT", "NAV_CONTROLLER_OUTPUT", "AVAILABLE_MODES", "DISTANCE_SENSOR", "SCALED_PRESSURE",
+    )
 }
+MESSAGE_IDS["PROTOCOL_VERSION"] = 300  # not in pymavlink's dialects
 NAME_BY_ID = {v: k for k, v in MESSAGE_IDS.items()}
 
 
@@ -118,7 +122,7 @@ class StreamSchedule:
         stream = self._streams.get(name)
         if stream is None or stream.rate_hz <= 0:
             return -1
-        return int(round(1e6 / stream.rate_hz))
+        return round(1e6 / stream.rate_hz)
 
     def rate_hz(self, name: str) -> float:
         stream = self._streams.get(name)

@@ -14,9 +14,9 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.mission_raw import MissionItem as RawItem
 from mavsdk.plugins.offboard import OffboardError, PositionNedYaw
-from mavsdk.plugins.telemetry import LandedState, Px4Mode
+from mavsdk.plugins.telemetry import FlightMode, LandedState
 
-from flightstack.px4_modes import Px4Mode as PxMode
+from flightstack.px4_modes import Px4Mode
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -61,7 +61,7 @@ async def _fly_square(system, altitude_m: float = 2.5) -> dict:
     down = -(await tel.position_velocity_ned()).position.down_m
     await offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -down, 0.0))
     await offboard.start()
-    await _wait(tel.subscribe_flight_mode(), lambda m: m == Px4Mode.OFFBOARD, 10)
+    await _wait(tel.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 10)
     corners = []
     for north, east in [(10.0, 0.0), (10.0, 10.0), (0.0, 10.0), (0.0, 0.0)]:
         await offboard.set_position_ned(PositionNedYaw(north, east, -down, 0.0))
@@ -72,7 +72,7 @@ async def _fly_square(system, altitude_m: float = 2.5) -> dict:
         )
         corners.append((pv.position.north_m, pv.position.east_m))
     await offboard.stop()
-    mode_after_stop = await _wait(tel.subscribe_flight_mode(), lambda m: m == Px4Mode.HOLD, 10)
+    mode_after_stop = await _wait(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 10)
     await action.land()
     await _wait(tel.subscribe_armed(), lambda armed: not armed, 120)
     return {"corners": corners, "mode_after_stop": mode_after_stop}
@@ -87,11 +87,11 @@ async def test_mavsdk_native_flies_takeoff_offboard_square_hold_land_disarm(auto
     finally:
         mavsdk.destroy()
     assert len(result["corners"]) == 4
-    assert result["mode_after_stop"] == Px4Mode.HOLD
+    assert result["mode_after_stop"] == FlightMode.HOLD
     snap = ap.snapshot()
     assert not snap.armed and snap.landed_state == 1
     assert math.hypot(*snap.position_ned_m[:2]) < 1.0  # landed where the square closed
-    assert snap.mode == PxMode.LOITER  # the mode reverts to Hold after auto-disarm
+    assert snap.mode == Px4Mode.LOITER  # the mode reverts to Hold after auto-disarm
 
 
 async def test_offboard_start_without_setpoint_fails_in_mavsdk(autopilot_factory):
@@ -141,7 +141,7 @@ async def test_mission_raw_upload_download_fly_rtl_and_auto_disarm(autopilot_fac
                     return
 
         await asyncio.wait_for(follow_progress(), 180)
-        await _wait(tel.subscribe_flight_mode(), lambda m: m == Px4Mode.RETURN_TO_LAUNCH, 30)
+        await _wait(tel.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, 30)
         await _wait(tel.subscribe_armed(), lambda armed: not armed, 240)
     finally:
         mavsdk.destroy()
@@ -149,7 +149,7 @@ async def test_mission_raw_upload_download_fly_rtl_and_auto_disarm(autopilot_fac
     assert progress_seen[-1] >= 3
     snap = ap.snapshot()
     assert math.hypot(*snap.position_ned_m[:2]) < 2.0  # back at home
-    assert snap.mode == PxMode.LOITER  # after a mission RTL the mode reverts to Hold
+    assert snap.mode == Px4Mode.LOITER  # after a mission RTL the mode reverts to Hold
 
 
 async def test_two_instances_are_flown_by_two_mavsdk_clients(autopilot_factory):
@@ -248,7 +248,7 @@ async def test_goto_location_flies_there_in_hold(autopilot_factory):
     finally:
         mavsdk.destroy()
     assert pos is not None
-    assert mode == Px4Mode.HOLD
+    assert mode == FlightMode.HOLD
     assert abs(final.latitude_deg - home.latitude_deg) * 111_111.0 < 1.5
 
 
