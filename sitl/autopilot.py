@@ -33,13 +33,13 @@ from typing import Self
 import numpy as np
 from pymavlink.dialects.v20 import development as mavlink
 
+from flightstack.local_frame import LocalFrame
 from flightstack.mission_items import MissionItem
 from flightstack.px4_modes import Px4Mode
 from sitl.autopilot_config import PX4_DEFAULT_HOME, AutopilotSnapshot, SitlConfig
 from sitl.commander import Commander
 from sitl.estimator import PositionEstimator
 from sitl.faults import FaultInjection
-from sitl.geodesy import LocalFrame
 from sitl.link_endpoint import LinkEndpoint
 from sitl.mavlink_link import MavlinkLink
 from sitl.mavlink_receiver import MavlinkReceiver
@@ -48,7 +48,7 @@ from sitl.position_control import TrajectorySetpoint
 from sitl.px4_params import ParameterStore
 from sitl.setpoint_receiver import OffboardSetpoints
 from sitl.simulated_vehicle import SimulatedVehicle
-from sitl.status import LANDED_IN_AIR, LANDED_ON_GROUND, LANDED_TAKEOFF, SEVERITY_INFO, HomePosition, VehicleStatus
+from sitl.status import LANDED_IN_AIR, LANDED_ON_GROUND, LANDED_TAKEOFF, SEVERITY_INFO, HomeRecord, VehicleStatus
 from sitl.stream_scheduler import StreamScheduler
 from sitl.telemetry import GCS_LINK_RATES_HZ, ONBOARD_LINK_RATES_HZ
 
@@ -291,7 +291,7 @@ class MockAutopilot:
         pos = self.vehicle.state.position_ned_m
         local = np.array([pos[0], pos[1], min(pos[2], 0.0) + self.config.home_local_z_m])
         lat, lon, alt = self.frame.to_global(local)
-        self.status.home = HomePosition(lat, lon, alt, local, self.vehicle.state.yaw_rad)
+        self.status.home = HomeRecord(lat, lon, alt, local, self.vehicle.state.yaw_rad)
         self.streams.send_home()
 
     def _detect_liftoff(self, on_ground: bool) -> None:

@@ -30,7 +30,7 @@ from sitl.link_endpoint import LinkEndpoint
 from sitl.mavlink_parameters import PARAM_KINDS, ParameterService
 from sitl.position_control import TrajectorySetpoint
 from sitl.setpoint_receiver import Dropped
-from sitl.status import SEVERITY_CRITICAL, SEVERITY_INFO, HomePosition
+from sitl.status import SEVERITY_CRITICAL, SEVERITY_INFO, HomeRecord
 from sitl.telemetry import MESSAGE_IDS, NAME_BY_ID
 
 if TYPE_CHECKING:
@@ -373,7 +373,7 @@ class MavlinkReceiver:
         lat, lon, alt = p[4], p[5], p[6]
         if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt) and -90 <= lat <= 90 and -180 <= lon <= 180):
             return DENIED
-        st.home = HomePosition(lat, lon, alt, self._frame.to_ned(lat, lon, alt), 0.0)
+        st.home = HomeRecord(lat, lon, alt, self._frame.to_ned(lat, lon, alt), 0.0)
         self._streams.send_home()
         return ACCEPTED
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import development as mavlink
 
+from flightstack.local_frame import LocalFrame
 from flightstack.mission_items import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_LAND,
@@ -36,7 +37,6 @@ from flightstack.mission_items import (
     MissionItem,
 )
 from flightstack.px4_modes import Px4Mode
-from sitl.geodesy import LocalFrame
 from sitl.position_control import TrajectorySetpoint
 from sitl.px4_params import ParameterStore
 from sitl.status import (
@@ -47,7 +47,7 @@ from sitl.status import (
     SEVERITY_INFO,
     VehicleStatus,
 )
-from sitl.trajectory import AutoTrajectory, MotionLimits
+from sitl.trajectory import AutoMotionLimits, AutoTrajectory
 
 MAV_CMD_NAV_LOITER_TURNS = mavlink.MAV_CMD_NAV_LOITER_TURNS
 MAV_CMD_NAV_LOITER_TIME = mavlink.MAV_CMD_NAV_LOITER_TIME
@@ -88,7 +88,7 @@ class Phase(enum.Enum):
 
 
 @dataclass
-class MissionProgress:
+class MissionExecution:
     """What MISSION_CURRENT / MISSION_ITEM_REACHED report."""
 
     current_seq: int = 0
@@ -107,9 +107,9 @@ class Navigator:
         self.trajectory = AutoTrajectory(dt_s)
         self.phase = Phase.IDLE
         self.mission: list[MissionItem] = []
-        self.progress = MissionProgress()
+        self.progress = MissionExecution()
         self._takeoff_target: np.ndarray | None = None
-        self._goto_after_spoolup: tuple[np.ndarray, MotionLimits] | None = None  # a reposition from the ground
+        self._goto_after_spoolup: tuple[np.ndarray, AutoMotionLimits] | None = None  # a reposition from the ground
         self._yaw_sp = math.nan
         self._phase_started_s = 0.0
         self._hold_until_s = math.nan
@@ -122,9 +122,9 @@ class Navigator:
         self.events: list[str] = []  # "mission_finished", "rtl_requested", "landed_request"
 
     # --- limits ---------------------------------------------------------------------------
-    def _limits(self, cruise_m_s: float | None = None) -> MotionLimits:
+    def _limits(self, cruise_m_s: float | None = None) -> AutoMotionLimits:
         p = self.params
-        return MotionLimits(
+        return AutoMotionLimits(
             horizontal_speed_m_s=cruise_m_s or self.cruise_override_m_s or p["MPC_XY_CRUISE"],
             up_speed_m_s=p["MPC_Z_V_AUTO_UP"],
             down_speed_m_s=p["MPC_Z_V_AUTO_DN"],
@@ -134,9 +134,9 @@ class Navigator:
             jerk_m_s3=p["MPC_JERK_AUTO"],
         )
 
-    def _takeoff_limits(self) -> MotionLimits:
+    def _takeoff_limits(self) -> AutoMotionLimits:
         lim = self._limits()
-        return MotionLimits(lim.horizontal_speed_m_s, self.params["MPC_TKO_SPEED"], lim.down_speed_m_s,
+        return AutoMotionLimits(lim.horizontal_speed_m_s, self.params["MPC_TKO_SPEED"], lim.down_speed_m_s,
                             lim.horizontal_accel_m_s2, 0.5, lim.down_accel_m_s2, 0.5)
 
     # --- mode entry -------------------------------------------------------------------------
@@ -230,7 +230,7 @@ class Navigator:
     # --- mission ----------------------------------------------------------------------------
     def set_mission(self, items: list[MissionItem]) -> None:
         self.mission = list(items)
-        self.progress = MissionProgress(current_seq=next((i.seq for i in items if i.current), 0) if items else 0)
+        self.progress = MissionExecution(current_seq=next((i.seq for i in items if i.current), 0) if items else 0)
         self.cruise_override_m_s = None
 
     def set_current(self, seq: int) -> bool:

@@ -42,7 +42,7 @@ import numpy as np
 from pymavlink.dialects.v20 import development as mavlink
 
 from controllers.angles import wrap_pi
-from sitl.geodesy import LocalFrame
+from flightstack.local_frame import LocalFrame
 from sitl.messages import quaternion_to_euler
 from sitl.position_control import TrajectorySetpoint
 from sitl.status import SEVERITY_CRITICAL, SEVERITY_WARNING

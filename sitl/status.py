@@ -31,7 +31,7 @@ SEVERITY_INFO = mavlink.MAV_SEVERITY_INFO
 
 
 @dataclass
-class HomePosition:
+class HomeRecord:
     latitude_deg: float
     longitude_deg: float
     altitude_amsl_m: float
@@ -57,7 +57,7 @@ class VehicleStatus:
     failsafe: bool = False
     landed_state: int = LANDED_ON_GROUND
     takeoff_started_s: float = math.nan
-    home: HomePosition | None = None
+    home: HomeRecord | None = None
     gps_ok: bool = False
     estimator_ok: bool = False
     ready_announced: bool = False

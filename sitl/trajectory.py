@@ -21,7 +21,7 @@ from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ru
 
 
 @dataclass(frozen=True)
-class MotionLimits:
+class AutoMotionLimits:
     """Limits of one auto manoeuvre (m/s, m/s^2, m/s^3; up/down are positive numbers)."""
 
     horizontal_speed_m_s: float
@@ -60,7 +60,7 @@ class AutoTrajectory:
     def target_position(self) -> np.ndarray:
         return self._target_position.copy()
 
-    def go_to(self, target_ned_m: np.ndarray, limits: MotionLimits, arrival_velocity_ned_m_s: np.ndarray | None = None) -> None:
+    def go_to(self, target_ned_m: np.ndarray, limits: AutoMotionLimits, arrival_velocity_ned_m_s: np.ndarray | None = None) -> None:
         """Fly to ``target_ned_m``; stop there, or pass it at ``arrival_velocity_ned_m_s`` (a mission corner)."""
         target = np.asarray(target_ned_m, dtype=float)
         if not np.all(np.isfinite(target)):
@@ -98,7 +98,7 @@ class AutoTrajectory:
         self.position[0] -= ex * shrink
         self.position[1] -= ey * shrink
 
-    def brake(self, limits: MotionLimits) -> None:
+    def brake(self, limits: AutoMotionLimits) -> None:
         """Come to a stop as PX4's Hold does, then hold where it stopped."""
         self._mode = ControlInterface.Velocity
         inp = self._inp
@@ -108,7 +108,7 @@ class AutoTrajectory:
         self._apply_limits(limits, 0.7071, 0.7071)
         self.finished = False
 
-    def _apply_limits(self, lim: MotionLimits, ux: float, uy: float) -> None:
+    def _apply_limits(self, lim: AutoMotionLimits, ux: float, uy: float) -> None:
         # A floor of 30 % on each axis: the vehicle may still move along an axis the new
         # leg does not use (a cut corner), and a near-zero limit there makes the profile
         # absurdly long.  It lets a diagonal run ~4 % faster than the nominal speed.
