@@ -76,18 +76,15 @@ class HorizontalLoopGains:
 
 @dataclass(frozen=True)
 class DragCompensationConfig:
-    """``initial_1_s``: the coefficient before anything is learnt (between the
-    real quads' and SIH's values); ``gain_1_s``: how fast it adapts (with the
-    regressor well above ``softening_m``, an error in ``c`` decays at this
-    rate); ``learn`` False keeps it fixed."""
+    """The drag coefficient ``c`` (1/s: m/s^2 of drag per m/s of airspeed) and how it is learnt."""
 
-    initial_1_s: float = 0.5
-    gain_1_s: float = 1.0
-    min_1_s: float = 0.0
-    max_1_s: float = 2.0
+    initial_1_s: float = 0.5  # before anything is learnt: between real quads' 0.2-0.5 and SIH's 1
+    gain_1_s: float = 1.0  # how fast c adapts: with the regressor well above softening_m, an error in c decays at this rate
+    min_1_s: float = 0.0  # drag never pushes the vehicle on
+    max_1_s: float = 2.0  # twice SIH's 1, the most drag of any airframe known here: bounds what a disturbance can teach
     softening_m: float = 0.2  # normalisation floor of the filtered regressor L'[v] (m: c L'[v] is a velocity)
-    loop: HorizontalLoopGains = field(default_factory=HorizontalLoopGains)
-    learn: bool = True
+    loop: HorizontalLoopGains = field(default_factory=HorizontalLoopGains)  # PX4's position cascade the learner models (``follow`` reads the vehicle's)
+    learn: bool = True  # False keeps c at initial_1_s
 
     def __post_init__(self) -> None:
         values = (self.initial_1_s, self.gain_1_s, self.min_1_s, self.max_1_s, self.softening_m)

@@ -74,25 +74,20 @@ class SparseFixTuning:
     FOLLOW_TARGET at 1 Hz, as MAVSDK's follow_me and QGroundControl send it from a phone.
 
     Why: such fixes tell a turn up to a second late, so once the drone knows it must swing
-    round faster than on a tracker's 10 Hz fixes.  A longer plan (``mpc_step_s`` x the
-    horizon's steps: 4 s) sees the swing through, a firmer position weight closes the bearing
-    the late heading left open (it decayed over ~4 s after the 90 deg turn), a firmer jerk
-    weight keeps that swing smooth, and the reference orbits round the VIP from the drone's
-    bearing (``FollowerConfig.orbit_speed_m_s``) instead of cutting inside.  With the
-    estimator's lead (``VipEstimatorConfig.sparse_turn_lead_s``), PX4 walk at 1 Hz (PX4's
-    table in brackets), at the bench's fix phase, seeds 0-7: behind angle 21.6-21.9 / 118-119
-    -> 18.8-19.2 / 101-103 deg (19 / 104), jerk RMS 0.64 -> 0.78-0.79 m/s^3 (0.8), minimum
-    distance 3.47 m (3.4).  Over ten phases of the fixes (bench/control_bench.py): median
-    behind angle 21.8 / 120 -> 20.0 / 108 deg, minimum distance median 3.26 -> 3.41 m (worst
-    3.05 -> 3.20), PX4's figures beaten 6-8 -> 6-10 of 10.  The price is jerk: 0.63 -> 0.73
-    m/s^3 median there, and on four random walks at 1 Hz 0.55-0.91 -> 0.77-1.16 (the model of
-    PX4's Follow-Me there: 1.35-2.15).
+    round faster than on a tracker's 10 Hz fixes.  With the estimator's lead
+    (``VipEstimatorConfig.sparse_turn_lead_s``) the PX4 walk at 1 Hz beats more of PX4's
+    figures, at the price of jerk ("Tuning history" in docs/controllers.md).
     """
 
-    mpc_step_s: float = 0.2
+    mpc_step_s: float = 0.2  # twice the 10 Hz plan's step: the horizon's 20 steps see 4 s ahead, the swing round the VIP through
+    # 1/m^2, three times the 10 Hz MPC's: closes the bearing a late heading left open (with 1, such an
+    # error took ~4 s to decay after the 90 deg turn)
     weight_position_xy: float = 3.0
-    weight_jerk: float = 1.5
-    orbit_speed_m_s: float | None = 3.5
+    weight_jerk: float = 1.5  # s^6/m^2, 1.5 times the 10 Hz MPC's: keeps that firmer swing smooth; jerk is what the tuning costs
+    # m/s along the circle: the reference orbits round the VIP from the drone's bearing at most this
+    # fast instead of cutting inside (FollowerConfig.orbit_speed_m_s); faster gets behind sooner,
+    # slower asks the plan for less centripetal acceleration (v^2 / d)
+    orbit_speed_m_s: float = 3.5
 
     def __post_init__(self) -> None:
         for name in ("mpc_step_s", "weight_position_xy", "weight_jerk"):
@@ -103,76 +98,74 @@ class SparseFixTuning:
 
 @dataclass(frozen=True)
 class FollowerConfig:
-    """Rates, target and behaviour of the loop.  ``target_distance_m`` /
-    ``target_height_m`` (height above ground) of None pick the band's
-    largest-margin point; given values are moved into the band if outside."""
+    """Rates, target and behaviour of the loop (units in the names)."""
 
-    mpc_rate_hz: float = 10.0
-    setpoint_rate_hz: float = 50.0
+    mpc_rate_hz: float = 10.0  # replans per second: the ~4 ms solve leaves most of each 100 ms free; a walker moves ~13 cm in one
+    setpoint_rate_hz: float = 50.0  # Ruckig setpoints per second: one for each send of flightstack's 50 Hz stream (PX4 needs > 2 Hz)
+    # metres behind the VIP; None: the band's largest-margin point (6.9 m for the default camera);
+    # a distance outside the band is moved into it (0.3 m inside) and reported
     target_distance_m: float | None = None
-    target_height_m: float | None = None
+    target_height_m: float | None = None  # metres above the VIP's ground; None: the band's largest-margin point (5.3 m); moved into it likewise
     follow_angle_deg: float = 180.0  # where around the VIP, PX4 FLW_TGT_FA convention: 180 = behind
+    # no fix this long: vip_lost (brake, hold, climb); longer than a dropped 1 Hz fix or two, short
+    # enough that the plan never flies far on a prediction of where the walker went
     vip_lost_after_s: float = 3.0
-    lost_climb_m: float = 2.0
+    lost_climb_m: float = 2.0  # climbed while the VIP is lost: a higher camera sees a wider area (never above BandConfig.max_height_m)
+    # approach becomes follow this near the follow point (once the VIP's heading is known); the
+    # approach's orbit ends there, so a tighter radius keeps it on longer
     approach_done_m: float = 1.0
+    # vehicle this far from its reference: the stream restarts from the measured state; about twice the
+    # lag seen without the drag feed-forward (1.4 m at 2 m/s), so only wind or a saturated motor trips it
     reanchor_distance_m: float = 3.0
+    # the stream's horizontal speed norm (MPC_XY_VEL_MAX capped at this; the MPC plans within 0.9 / sqrt(2)
+    # of it; `follow` reports it as FLW_TGT_MAX_VEL): flightstack's Geofence refuses more than 5 m/s
     max_speed_xy_m_s: float = 5.0
     max_jerk_xy_m_s3: float = 2.5  # norm the plan stays within; below PX4 Follow-Me's measured 2.8 m/s^3 peak
     # the acceleration sent, drag feed-forward included, stays within this (flightstack's Geofence
     # refuses more than 5 m/s^2; a 5 m/s catch-up with SIH's drag asked for 5.0 and ended the session)
     max_setpoint_accel_m_s2: float = 4.5
-    # PX4 applies no yaw-acceleration limit in OFFBOARD; MPC_YAWRAUTO_ACC (20 deg/s^2, auto
-    # modes) turns the camera too slowly through an orbit.  None: the autopilot's value.  90 (was
-    # 60): the faster swings on 1 Hz fixes (SparseFixTuning) left the camera up to 29.2 deg off
-    # the VIP (PX4: 29), now 27.0; PX4 walk at 10 Hz, yaw error max 11.7 -> 10.7 deg.
-    max_yaw_accel_deg_s2: float | None = 90.0
-    camera: CameraModel = field(default_factory=CameraModel)
-    vip: VipModel = field(default_factory=VipModel)
-    band: BandConfig = field(default_factory=BandConfig)
-    estimator: VipEstimatorConfig = field(default_factory=VipEstimatorConfig)
+    # the stream's yaw acceleration: PX4 applies no limit in OFFBOARD, and MPC_YAWRAUTO_ACC (20 deg/s^2,
+    # auto modes) turns the camera too slowly through an orbit; 90 keeps the camera nearer the VIP
+    # through the faster swings on 1 Hz fixes (SparseFixTuning)
+    max_yaw_accel_deg_s2: float = 90.0
+    camera: CameraModel = field(default_factory=CameraModel)  # the shared pinhole model (mount pitch, FoV, offset) the band is derived from
+    vip: VipModel = field(default_factory=VipModel)  # the guided person (height, pace, width): the band's rows and the follow point read it
+    band: BandConfig = field(default_factory=BandConfig)  # the band's safety bounds and image margins
+    estimator: VipEstimatorConfig = field(default_factory=VipEstimatorConfig)  # how fixes become the VIP's position, velocity and heading
     drag: DragCompensationConfig = field(default_factory=DragCompensationConfig)  # acceleration feed-forward for air drag
-    horizon_steps: int = 20
-    split_limits_along_plan: bool = False  # see SetpointSmoother(allocate_horizontal_limits=...)
-    limit_split_window_s: float = 0.5  # plan time whose needs split the stream's norm limits per axis
-    mpc_step_s: float | None = None  # MPC discretisation step; None = one MPC period
-    predict_turns: bool = True  # constant-turn VIP prediction while the VIP turns (see docs)
+    horizon_steps: int = 20  # MPC steps, each one MPC period: a 2 s plan that sees a stop or turn through; ~4 ms median (40 steps: ~10 ms)
     # Where the estimator tells turns from sway (clean fixes at 2 Hz or more), the MPC's reference
     # orbits round the VIP from the drone's bearing at most this fast (m/s along the circle; see
-    # controllers.mpc._orbit_headings; None: straight behind).  PX4 walk, 10 Hz, with the turn
-    # detector: behind angle 20.2 / 108 -> 18.2 / 96 deg, minimum distance 3.36 -> 3.70 m, jerk RMS
-    # 0.52 -> 0.68 m/s^3.  Noisy fixes keep the plain reference; clean sparse ones orbit at
-    # SparseFixTuning.orbit_speed_m_s.
+    # controllers.mpc._orbit_headings; None: straight behind).  Why: placed straight behind a VIP
+    # who turns, the reference jumps round the circle faster than the drone can follow and the plan
+    # cut inside; PX4 Follow-Me rate-limits its orbit the same way (5 m/s).  Faster gets behind
+    # sooner but asks more centripetal acceleration (v^2 / d) than the plan has.  Noisy fixes keep
+    # the plain reference; clean sparse ones orbit at SparseFixTuning.orbit_speed_m_s.
     orbit_speed_m_s: float | None = 4.0
-    sparse_fix_tuning: SparseFixTuning | None = field(default_factory=SparseFixTuning)  # None: fly 1 Hz fixes as 10 Hz ones
+    sparse_fix_tuning: SparseFixTuning | None = field(default_factory=SparseFixTuning)  # a second, firmer QP for clean 1 Hz fixes; None: fly them as 10 Hz ones
     # While approaching, the reference starts at the drone's own bearing round the VIP (at the
-    # target distance) and swings towards behind at most this fast, whatever the fixes (their
-    # own orbit speed, above, where they have one).  Why: a drone that starts in front of the
-    # VIP otherwise flies straight at the follow point, through the VIP, and a walker coming
-    # towards it meets it half-way (PX4 Follow-Me's listed failure: it passes within ~1 m).
-    # Closest in the first 15 s, walker coming on at 1.3 m/s from 5 / 8 m ahead: 2.3 / 3.3 m at
-    # 10 Hz -> 3.3 / 3.9 m, 1.6 / 1.4 m at 1 Hz -> 3.1 / 3.1 m; with 1 m of fix noise from 8 m
-    # ahead, ahead-right and front-right 2.0 / 1.4 / 2.3 -> 3.0 / 3.3 / 3.7 m, but from straight
-    # beside 4.5 -> 3.3 m (the noisy heading swings the orbit's goal).  3 and 4 m/s: a little
-    # closer everywhere, no faster behind.  The PX4 walk's figures are unchanged (the drone starts
-    # there in front-right of the walker, 5.7 m off).  None: straight to the follow point.
-    approach_orbit_speed_m_s: float | None = 2.0
+    # target distance) and swings towards behind at most this fast (m/s along the circle), whatever
+    # the fixes (their own orbit speed, above, where they have one).  Why: a drone that starts in
+    # front of the VIP otherwise flies straight at the follow point, through the VIP, and a walker
+    # coming towards it meets it half-way (PX4 Follow-Me's listed failure: it passes within ~1 m).
+    # Faster orbits (3, 4 m/s) came a little closer everywhere and got behind no sooner.
+    approach_orbit_speed_m_s: float = 2.0
     predict_speed_changes: bool = True  # carry the VIP's slowing / speeding up on for MpcConfig.max_predicted_speed_change_s
     # Distance kept in reserve against a stop not yet seen: this share of (VIP speed x the time a
-    # stop goes unseen, Follower.stop_detection_delay_s: one fix interval, longer in noisy fixes).
-    # Meanwhile the drone closes in at walking speed (1 Hz FOLLOW_TARGET: 3.1 m from a 5 m target;
-    # with 0.3 x 1.3 m/s x 1 s = 0.4 m in reserve 3.5 m; 1 m of noise at 10 Hz: 2.5 -> 2.8 m).
-    # Clean 10 Hz fixes: 8 cm; a standing VIP gets none.
+    # stop goes unseen, Follower.stop_detection_delay_s: one fix interval, longer in noisy fixes),
+    # at most 1 m; meanwhile the drone closes in at walking speed.  Clean 10 Hz fixes: 8 cm; a
+    # standing VIP gets none.  A larger share buys minimum distance with distance RMS and time back.
     fix_gap_reserve_share: float = 0.3
     # ... and where even the unseen closing (VIP speed x that time) would bring the drone nearer
     # than this (or than half the target distance, if less), the reserve takes all the rest.
     # Why: fixes that tell a stop seconds late (1 Hz with 1 m of noise: ~3 s, 3.9 m at 1.3 m/s)
-    # ran the drone to 2.3 / 2.5 / 1.4 m of a VIP who had stopped (seeds 1-3; 4.1 on seed 0), now
-    # 3.2 / 3.1 / 2.6 m (4.5); the PX4 walk's columns (at most 1.4 s unseen) do not reach it and
-    # are unchanged.
+    # otherwise ran the drone to within 1.4 m of a VIP who had stopped; fixes whose stops show
+    # within 1.4 s (the PX4 walk's) never reach it.  Higher keeps further off a stop, but the drone
+    # trails further while walking (the reserve follows the noisy speed estimate).
     unseen_stop_floor_m: float = 2.5
-    # PX4's attitude loop follows a yaw setpoint with gain MC_YAW_P (1/s), so a yaw moving at rate
-    # r is tracked r / MC_YAW_P behind; MAVSDK's offboard setpoints carry no yaw rate, so
-    # yaw_setpoint_without_rate() sends the yaw that far ahead instead (``follow`` reads MC_YAW_P).
+    # PX4's attitude loop follows a yaw setpoint with gain MC_YAW_P (1/s; 2.8 is PX4's default), so a
+    # yaw moving at rate r is tracked r / MC_YAW_P behind; MAVSDK's offboard setpoints carry no yaw
+    # rate, so yaw_setpoint_without_rate() sends the yaw that far ahead instead (``follow`` reads MC_YAW_P).
     autopilot_yaw_gain_1_s: float = 2.8
 
     def __post_init__(self) -> None:
@@ -224,18 +217,15 @@ class Follower:
         self.config = cfg = config or FollowerConfig()
         autopilot = autopilot_limits or MotionLimits()
         # The stream (Ruckig) is bounded by the autopilot's limits as norms (limit/sqrt(2) per
-        # axis, or split along the plan's direction, see SetpointSmoother).  The follower's own,
-        # calmer jerk cap is a norm the MPC plans within, inside the stream's per-axis limits,
-        # so that Ruckig only has to follow the plan.
+        # axis, see SetpointSmoother).  The follower's own, calmer jerk cap is a norm the MPC
+        # plans within, inside the stream's per-axis limits, so that Ruckig only has to follow the plan.
         lim = follower_limits(autopilot, cfg.max_speed_xy_m_s, autopilot.max_jerk_xy_m_s3)
-        if cfg.max_yaw_accel_deg_s2 is not None:
-            lim = replace(lim, max_yaw_accel_rad_s2=math.radians(cfg.max_yaw_accel_deg_s2))
+        lim = replace(lim, max_yaw_accel_rad_s2=math.radians(cfg.max_yaw_accel_deg_s2))
         self.limits = lim
-        # per-axis share of the norm the plan may use on any axis: all of it when the stream's
-        # limits follow the plan's direction, 1/sqrt(2) with the fixed split
-        split = 1.0 if cfg.split_limits_along_plan else 1.0 / math.sqrt(2.0)
+        # per-axis share of the norm the plan may use on any axis: the stream's per-axis limits are limit/sqrt(2)
+        split = 1.0 / math.sqrt(2.0)
         self.mpc = MpcFollower(MpcConfig(
-            horizon_steps=cfg.horizon_steps, step_s=cfg.mpc_step_s or 1.0 / cfg.mpc_rate_hz,
+            horizon_steps=cfg.horizon_steps, step_s=1.0 / cfg.mpc_rate_hz,
             max_speed_xy_m_s=0.9 * split * lim.max_speed_xy_m_s, max_speed_up_m_s=0.9 * lim.max_speed_up_m_s,
             max_speed_down_m_s=0.9 * lim.max_speed_down_m_s, max_accel_xy_m_s2=0.9 * split * lim.max_accel_xy_m_s2,
             max_accel_z_m_s2=0.85 * min(lim.max_accel_up_m_s2, lim.max_accel_down_m_s2),
@@ -247,7 +237,7 @@ class Follower:
         self.sparse_fix_mpc = None if sparse is None else MpcFollower(replace(
             self.mpc.config, step_s=sparse.mpc_step_s, weight_position_xy=sparse.weight_position_xy, weight_jerk=sparse.weight_jerk))
         self._mpc_in_use = self.mpc
-        self.smoother = SetpointSmoother(lim, 1.0 / cfg.setpoint_rate_hz, allocate_horizontal_limits=cfg.split_limits_along_plan)
+        self.smoother = SetpointSmoother(lim, 1.0 / cfg.setpoint_rate_hz)
         self.smoother.yaw_gain_1_s = 0.0  # the MPC closes the yaw loop
         self.estimator = VipEstimator(cfg.estimator)
         self.nominal_band = derive_band(cfg.camera, cfg.vip, cfg.band)
@@ -256,7 +246,6 @@ class Follower:
         self.events: list[FollowerEvent] = []
         self.obstacles: list[KeepOutCircle] = []
         self.last_plan: MpcResult | None = None
-        self._plan_need: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._plan_steps = 0
         self.last_setpoint: SmoothedSetpoint | None = None
         self.last_band: Band = self.nominal_band
@@ -442,7 +431,7 @@ class Follower:
             vip_heading_rad=self._reference_heading(est), vip_height_m=cfg.vip.height_m,
             target_distance_m=self._planned_distance_m(est), target_height_above_head_m=self.target_height_above_head_m,
             band=band, obstacles=self.obstacles,
-            vip_turn_rate_rad_s=est.turn_rate_rad_s if cfg.predict_turns else 0.0,
+            vip_turn_rate_rad_s=est.turn_rate_rad_s,
             vip_speed_change_m_s2=est.speed_change_m_s2 if cfg.predict_speed_changes else 0.0,
             max_orbit_speed_m_s=self._orbit_speed_m_s(),
         )
@@ -452,13 +441,6 @@ class Follower:
         self.mpc_statuses[plan.status] = self.mpc_statuses.get(plan.status, 0) + 1
         if plan.is_fallback:
             self._event(t_s, "mpc_fallback", f"{plan.status}: {plan.message}")
-        if cfg.split_limits_along_plan:
-            # what the next half second of the plan needs per axis: the stream's norm limits are
-            # split along it (smoothly, as the plan turns), see SetpointSmoother
-            k = max(2, round(cfg.limit_split_window_s / plan._step_s))
-            self._plan_need = (np.abs(plan.velocities_ned_m_s[:k + 1]).max(axis=0),
-                               np.abs(plan.accelerations_ned_m_s2[:k + 1]).max(axis=0),
-                               np.abs(plan.jerks_ned_m_s3[:k]).max(axis=0))
         if self.state == APPROACH and self.estimator.heading_known:
             # (with an unknown heading "behind" is the noisy velocity's direction: at 1 m of fix
             # noise the approach was over after 0.7 s, 5 m in front of a walker coming on)
@@ -488,14 +470,14 @@ class Follower:
         # +-4 ms of jitter made the stream diverge).
         self._plan_steps += 1
         pt, vt, at, yt, yrt = plan.state_at(plan.time_s + self._plan_steps * self.smoother.period_s)
-        self.smoother.set_target(pt, vt, at, yt, yrt, arrive_in_s=self.smoother.period_s, horizontal_need=self._plan_need)
+        self.smoother.set_target(pt, vt, at, yt, yrt, arrive_in_s=self.smoother.period_s)
 
     def yaw_setpoint_without_rate(self, setpoint: SmoothedSetpoint) -> float:
         """The yaw to send over a link that carries no yaw rate (MAVSDK's offboard setpoints).
 
         The autopilot's yaw loop (gain MC_YAW_P) trails a yaw that moves at rate r by
         r / gain; the stream's yaw is sent that far ahead, so the camera turns with the plan
-        (PX4 walk, yaw-only link: yaw error max 19 -> 7 deg)."""
+        (see "Tuning history" in docs/controllers.md)."""
         return float(setpoint.yaw_rad + setpoint.yaw_rate_rad_s / self.config.autopilot_yaw_gain_1_s)
 
     def stop_detection_delay_s(self, speed_m_s: float) -> float:

@@ -87,13 +87,13 @@ __all__ = [
 class BandConfig:
     """Safety bounds and margins of the band (paper: 1 m <= d_min, d_max <= 10 m)."""
 
-    d_min_safe_m: float = 1.0
-    d_max_safe_m: float = 10.0
-    min_clearance_above_head_m: float = 0.5
-    max_height_m: float = 10.0
-    body_fraction: float = 2.0 / 3.0
-    near_ground_ahead_m: float = 1.0
-    margin_px: float = 16.0
+    d_min_safe_m: float = 1.0  # the paper's nearest distance behind the VIP, metres
+    d_max_safe_m: float = 10.0  # the paper's furthest: the VIP shrinks in the image and the drone trails; also caps the stop reserve
+    min_clearance_above_head_m: float = 0.5  # h' floor, metres: never at head height, whatever the camera would allow
+    max_height_m: float = 10.0  # ceiling of h above the ground, metres (the lost climb stops there too): far inside the Geofence's 30 m
+    body_fraction: float = 2.0 / 3.0  # the paper's: the point 2/3 of the VIP's height down from the head must be in view
+    near_ground_ahead_m: float = 1.0  # the ground this far ahead of the VIP (where the next steps land) must be in view, metres
+    margin_px: float = 16.0  # points this near an image edge count as out (16 of 640 px: 2.5 %): the edge cuts a box; more margin, a narrower band
     #: Kept in view beside the width w the VIP needs (``VipModel.required_width_m``), each side:
     #: an obstacle entering the corridor is seen before it is in the way.  0.8 + 2 x 0.6 = 2.0 m.
     view_side_margin_m: float = 0.6

@@ -61,51 +61,62 @@ class KeepOutCircle:
 class MpcConfig:
     """Horizon, limits and weights.  Limits are the follower's, set at or below
     the autopilot's (``controllers.smoothing.MotionLimits``), so the Ruckig
-    stage downstream rarely has to clip."""
+    stage downstream rarely has to clip.
 
-    horizon_steps: int = 20
-    step_s: float = 0.1
+    The defaults are a standalone MPC's (tests, bench); ``Follower`` sets the
+    horizon, the step, every limit, the slack weights and ``osqp_eps`` from its
+    own config and the stream's limits.
+    """
+
+    horizon_steps: int = 20  # 2 s at 0.1 s steps: a walker's stop or turn is seen through; ~4 ms median solve (40 steps: ~10 ms)
+    step_s: float = 0.1  # one MPC period at 10 Hz, so each warm start is the last plan shifted by exactly one step
+    # horizontal speed norm (soft); the follower sets 0.9 of the stream's per-axis limit (norm / sqrt(2)),
+    # so Ruckig need not clip the plan; 4 m/s is three times a walker's pace, room for a catch-up
     max_speed_xy_m_s: float = 4.0
-    max_speed_up_m_s: float = 1.5
-    max_speed_down_m_s: float = 1.0
+    max_speed_up_m_s: float = 1.5  # climb (soft): the camera's height changes slowly; the follower sets 0.9 of the stream's 1.5
+    max_speed_down_m_s: float = 1.0  # descent (soft), slower than the climb as in PX4 (sinking into its own downwash unsettles a multicopter)
     max_accel_xy_m_s2: float = 2.0  # horizontal norm (8-sided polygon inside the disc)
-    max_accel_z_m_s2: float = 1.5
+    max_accel_z_m_s2: float = 1.5  # vertical, either way (soft); the follower sets 0.85 of the stream's smaller one (up or down)
     max_jerk_xy_m_s3: float = 1.8  # horizontal norm (8-sided polygon inside the disc, hard)
-    max_jerk_z_m_s3: float = 1.3
-    max_yaw_rate_rad_s: float = math.radians(45.0)
-    max_yaw_accel_rad_s2: float = math.radians(60.0)
+    max_jerk_z_m_s3: float = 1.3  # vertical (hard): a calm height for the camera; the follower sets 0.9 of the stream's 2
+    max_yaw_rate_rad_s: float = math.radians(45.0)  # soft: the camera's turn rate; the follower sets 0.9 of MPC_YAWRAUTO_MAX (60 deg/s)
+    max_yaw_accel_rad_s2: float = math.radians(60.0)  # hard; the follower sets 0.95 of the stream's (FollowerConfig.max_yaw_accel_deg_s2)
+    # sideways offset from straight behind (soft): the band's far-ground and width rows assume
+    # the drone is roughly behind the VIP; more lets the orbit cut wider of it
     max_lateral_offset_m: float = 4.0
+    # the plan keeps out of this circle round the VIP (soft, paid like a collision): twice the band's
+    # 1 m safety distance; more leaves room for the VIP's position error, less lets the orbit pass closer
     vip_keep_out_radius_m: float = 2.0
-    max_obstacles: int = 4
-    weight_position_xy: float = 1.0
-    weight_position_z: float = 6.0
-    weight_terminal: float = 5.0
-    weight_terminal_velocity: float = 4.0
-    weight_terminal_accel: float = 4.0
-    weight_terminal_yaw_rate: float = 20.0
+    max_obstacles: int = 4  # keep-out circles the QP has room for besides the VIP's (fixed when it is built; each adds rows to every step)
+    weight_position_xy: float = 1.0  # 1/m^2: horizontal distance to the target point, the unit the other weights are set against
+    weight_position_z: float = 6.0  # 1/m^2: heavier in height, which sets the camera's view down on the VIP and the way ahead
+    weight_terminal: float = 5.0  # the last step's position, range and yaw terms weigh this much more: a terminal cost instead of a terminal set
+    weight_terminal_velocity: float = 4.0  # s^2/m^2: at the horizon's end moving with the reference point, so the plan ends settled
+    weight_terminal_accel: float = 4.0  # s^4/m^2: and not accelerating there
+    weight_terminal_yaw_rate: float = 20.0  # s^2/rad^2: the camera's yaw rate settled at the horizon's end
     # (d - d*)^2, 1/m^2: holds the radius in an orbit (a U-turn), which position tracking and the
     # velocity match alone let shrink (see "Tuning history" in docs/controllers.md)
     weight_range: float = 5.0
     # |v - v_ref|^2, s^2/m^2: matching the reference point's velocity firmly ends a catch-up
     # without along-track overshoot and lowers the jerk
     weight_velocity_match: float = 2.5
-    weight_accel: float = 0.3
-    weight_jerk: float = 1.0
-    weight_yaw: float = 10.0
-    weight_yaw_rate: float = 0.1
-    weight_yaw_accel: float = 0.2
-    weight_slack_l1: float = 200.0
-    weight_slack_l2: float = 2000.0
-    weight_safety_slack_l1: float = 2000.0
-    qp_solver: str = "osqp"
-    osqp_max_iter: int = 4000
-    osqp_eps: float = 1e-4
+    weight_accel: float = 0.3  # s^4/m^2: a calm plan; more smooths, less tracks tighter
+    weight_jerk: float = 1.0  # s^6/m^2: smoothness against tracking (the sparse-fix MPC uses 1.5)
+    weight_yaw: float = 10.0  # 1/rad^2: 6 deg off the bearing to the VIP costs what 0.3 m off the target point does: the camera must see the VIP
+    weight_yaw_rate: float = 0.1  # s^2/rad^2: light damping of the yaw
+    weight_yaw_accel: float = 0.2  # s^4/rad^2: on the yaw acceleration and its change from step to step: a smooth yaw for the camera
+    weight_slack_l1: float = 200.0  # per unit of slack of every soft row (exact L1 penalty): what the band and lateral offset cost; the follower uses 50
+    weight_slack_l2: float = 2000.0  # per unit of slack squared: keeps the QP strictly convex; the follower uses 50
+    weight_safety_slack_l1: float = 2000.0  # per unit, on top, for the dynamic limits and keep-out circles: safety first, then view
+    qp_solver: str = "osqp"  # CasADi conic plugin: OSQP solves this QP in milliseconds, warm-started (proxqp ~26x slower, bench)
+    osqp_max_iter: int = 4000  # OSQP's iteration cap: a solve that hits it gets the fallback plan; more spends more of the period on a hard solve
+    osqp_eps: float = 1e-4  # OSQP's absolute and relative tolerance; the follower uses 1e-3 (the plan is re-integrated exactly after the solve)
+    # a failed solve reuses the previous plan if it is at most this old (five 10 Hz periods), else the plan brakes to a hover
     fallback_plan_max_age_s: float = 0.5
     max_predicted_turn_rad: float = math.radians(45.0)  # a walker finishes turns; more overshoots their end
     # seconds the VIP's speed change is carried on in its prediction (a stop seen coming; 0
     # switches it off)
     max_predicted_speed_change_s: float = 0.5
-    match_reference_velocity: bool = True  # velocity cost against the reference point's velocity (False: the VIP's)
 
     @property
     def horizon_s(self) -> float:
@@ -370,8 +381,7 @@ class MpcFollower:
         # d/dt (p - d h + l n) = v - d psi' n - l psi' h, with psi' the predicted turn rate while it lasts
         # (or the orbit's rate).
         ref_vel_k = vel_k.copy()
-        if cfg.match_reference_velocity:
-            ref_vel_k[:, 0:2] -= rate_k[:, None] * (target[0] * normals_k + target[2] * heads_k)
+        ref_vel_k[:, 0:2] -= rate_k[:, None] * (target[0] * normals_k + target[2] * heads_k)
         return _Reference(target, vip_k, heads_k, ref_k, ref_vel_k)
 
     def _parameters(self, inp: MpcProblemInput, x0: np.ndarray, ref: _Reference) -> np.ndarray:

@@ -37,8 +37,7 @@ def range_tracking(cfg: MpcConfig, geo: StepGeometry, target: ca.SX, w_end: floa
 
 
 def velocity_match(cfg: MpcConfig, vk: ca.SX, match_vel: ca.SX) -> ca.SX:
-    """Match the reference point's velocity (or the VIP's): ends a catch-up without
-    along-track overshoot."""
+    """Match the reference point's velocity: ends a catch-up without along-track overshoot."""
     return cfg.weight_velocity_match * ca.sumsqr(vk - match_vel)
 
 

@@ -29,8 +29,7 @@ class QpParameters:
     """The per-solve parameters as CasADi symbols (``vector()`` is their layout in ``p``).
 
     ``vip_vel`` is the velocity the drone is asked to match at each step (the reference
-    point's, or the VIP's when ``MpcConfig.match_reference_velocity`` is off); ``heads`` the
-    unit reference heading; ``target`` = (d*, h'*, lateral*); ``circ_normal`` / ``circ_rhs``
+    point's); ``heads`` the unit reference heading; ``target`` = (d*, h'*, lateral*); ``circ_normal`` / ``circ_rhs``
     the keep-out half-planes n . p >= n . c + r per step and circle; ``range_dir`` the unit
     VIP -> drone direction d is measured along."""
 

@@ -137,16 +137,6 @@ class _Axis:
         self.error_count = 0
         self.last_result: Result | None = None
 
-    def set_horizontal_limits(self, v_xy: np.ndarray, a_xy: np.ndarray, j_xy: np.ndarray) -> None:
-        """Per-axis limits of DoFs 0 and 1 (north, east), symmetric."""
-        for arr, lim in ((self.vmax, v_xy), (self.amax, a_xy), (self.jmax, j_xy)):
-            arr[0:2] = lim
-        self.vmin[0:2], self.amin[0:2] = -self.vmax[0:2], -self.amax[0:2]
-        inp = self.inp
-        inp.max_velocity, inp.min_velocity = self.vmax.tolist(), self.vmin.tolist()
-        inp.max_acceleration, inp.min_acceleration = self.amax.tolist(), self.amin.tolist()
-        inp.max_jerk = self.jmax.tolist()
-
     def reset(self, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
         v = np.clip(v, self.vmin, self.vmax)
         a = np.clip(a, self.amin, self.amax)
@@ -210,12 +200,11 @@ class SetpointSmoother:
     """Ruckig over (north, east, down), time-synchronised, plus a separate 1-DoF Ruckig
     for the unwrapped yaw (so a slow yaw never stretches the position trajectory)."""
 
-    def __init__(self, limits: MotionLimits, period_s: float = 0.02, allocate_horizontal_limits: bool = False) -> None:
+    def __init__(self, limits: MotionLimits, period_s: float = 0.02) -> None:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ValueError(f"period_s must be positive, got {period_s!r}")
         self.limits = lim = limits
         self.period_s = period_s
-        self.allocate_horizontal_limits = allocate_horizontal_limits
         s2 = math.sqrt(2.0)
         self._xyz = _Axis(
             3, period_s,
@@ -271,8 +260,7 @@ class SetpointSmoother:
         self._initialised = True
 
     def set_target(self, position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray, acceleration_ned_m_s2: np.ndarray,
-                   yaw_rad: float, yaw_rate_rad_s: float = 0.0, arrive_in_s: float | None = None,
-                   horizontal_need: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> bool:
+                   yaw_rad: float, yaw_rate_rad_s: float = 0.0, arrive_in_s: float | None = None) -> bool:
         """Aim the stream at a target state; False (and the old target kept) if it is non-finite.
 
         The target is clipped into the limits (Ruckig rejects a target
@@ -290,9 +278,6 @@ class SetpointSmoother:
         if not all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in values):
             return False
         arrive = None if arrive_in_s is None or not math.isfinite(arrive_in_s) or arrive_in_s <= 0 else float(arrive_in_s)
-        if self.allocate_horizontal_limits:
-            self._allocate_horizontal_limits(np.asarray(velocity_ned_m_s, float), np.asarray(acceleration_ned_m_s2, float),
-                                             arrive or 4 * self.period_s, horizontal_need)
         self._xyz.set_target(np.asarray(position_ned_m, float), np.asarray(velocity_ned_m_s, float),
                              np.asarray(acceleration_ned_m_s2, float), arrive)
         self._counting_down = False  # the first period after a new target flies its full duration
@@ -300,28 +285,6 @@ class SetpointSmoother:
         self._yaw_goal = (yaw_now + wrap_pi(float(yaw_rad) - yaw_now), float(yaw_rate_rad_s), self._time_s)
         self._update_yaw_rate_target()
         return True
-
-    def _allocate_horizontal_limits(self, v_target: np.ndarray, a_target: np.ndarray, duration_s: float,
-                                    need: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> None:
-        """Split each horizontal norm limit L into per-axis limits (l_n, l_e) with
-        l_n^2 + l_e^2 = L^2, in proportion to what this segment needs on each axis.
-
-        Why: Ruckig bounds axes, PX4 bounds norms.  The fixed split L/sqrt(2) per axis
-        keeps the norm but leaves only 71 % of the limit for motion along an axis
-        (a walk along a street, the centripetal pull of an orbit); a split that
-        follows the segment's direction keeps the norm *and* the whole limit where
-        the motion needs it.  Each axis keeps at least ``_MIN_AXIS_SHARE`` of L.
-        """
-        _p, v, a = self._xyz.state()
-        lim = self.limits
-        need_v = np.maximum(np.abs(v[0:2]), np.abs(v_target[0:2]))
-        need_a = np.maximum(np.abs(a[0:2]), np.abs(a_target[0:2]))
-        need_j = np.abs(a_target[0:2] - a[0:2]) / max(duration_s, 1e-3)
-        if need is not None:  # what the caller's plan needs beyond this segment (|v|, |a|, |j| per axis)
-            need_v, need_a, need_j = (np.maximum(mine, np.abs(np.asarray(theirs, float)[0:2]))
-                                      for mine, theirs in zip((need_v, need_a, need_j), need))
-        self._xyz.set_horizontal_limits(_split_norm(need_v, lim.max_speed_xy_m_s), _split_norm(need_a, lim.max_accel_xy_m_s2),
-                                        _split_norm(need_j, lim.max_jerk_xy_m_s3))
 
     def _update_yaw_rate_target(self) -> None:
         """Rate target = goal rate + a braking-curve correction towards the (moving) goal yaw.
@@ -357,17 +320,6 @@ class SetpointSmoother:
     @property
     def time_s(self) -> float:
         return self._time_s
-
-
-_MIN_AXIS_SHARE = 0.3
-
-
-def _split_norm(need: np.ndarray, limit: float) -> np.ndarray:
-    """Per-axis limits on the circle of radius ``limit``, in proportion to ``need``."""
-    n = float(np.hypot(need[0], need[1]))
-    share = need / n if n > 1e-9 else np.array([1.0, 1.0]) / math.sqrt(2.0)
-    share = np.maximum(share, _MIN_AXIS_SHARE)
-    return limit * share / float(np.hypot(share[0], share[1]))
 
 
 def follower_limits(autopilot: MotionLimits, max_speed_xy_m_s: float = 4.0, max_jerk_xy_m_s3: float = 2.0) -> MotionLimits:

@@ -48,72 +48,74 @@ __all__ = ["VipEstimate", "VipEstimator", "VipEstimatorConfig"]
 
 @dataclass(frozen=True)
 class VipEstimatorConfig:
-    """Noise model and heading behaviour.
+    """Noise model and heading behaviour."""
 
-    ``accel_noise_m_s2``: white-acceleration spectral density of a walker
-    while manoeuvring (turns, stops), ``quiet_accel_noise_m_s2`` while the
-    fixes fit constant velocity (the filter moves between them with the
-    low-passed innovation NIS); ``position_noise_m``: the fix std assumed
-    until the fixes have been measured (used when a fix comes without one).
-    """
-
-    accel_noise_m_s2: float = 1.5  # while manoeuvring (turns, stops, starts)
-    quiet_accel_noise_m_s2: float = 0.3  # walking straight on at a steady pace
+    # white-acceleration spectral density of a walker while manoeuvring (turns, stops, starts); the
+    # filter moves between this and the quiet one with the low-passed innovation NIS
+    accel_noise_m_s2: float = 1.5
+    quiet_accel_noise_m_s2: float = 0.3  # while the fixes fit constant velocity (walking straight on at a steady pace): a calm estimate from noisy fixes
     manoeuvre_nis: float = 4.0  # innovation NIS per axis at which the full manoeuvring noise applies
+    # low-pass of the NIS: about four 10 Hz fixes, so one stray fix does not count as a manoeuvre
+    # (a 1 Hz fix nearly replaces it); longer would see a stop or turn later
     nis_time_constant_s: float = 0.4
-    position_noise_m: float = 0.5  # until the fixes themselves say otherwise
+    position_noise_m: float = 0.5  # the fix std assumed until the fixes have been measured (for fixes that come without one)
     velocity_noise_m_s: float = 0.5  # std of a fix's velocity when it carries one (FOLLOW_TARGET's vel)
-    min_position_noise_m: float = 0.05
+    min_position_noise_m: float = 0.05  # floor of a fix's std, given or measured: clean fixes (a simulator's, a tracker's) are never taken as exact
+    # cap on the measured fix noise: metres of it (a phone's GPS) are believed; more would let a few
+    # wild chords (a jump, a re-acquisition) make the filter all but ignore the fixes
     max_position_noise_m: float = 5.0
     # EWMA weight of each new chord residual; the first ones are averaged with the prior
-    # (position_noise_m) as one sample, so 1 Hz fixes are measured within ~10 s, not ~25 s
+    # (position_noise_m) as one sample, so 1 Hz fixes are measured within ~10 s
     noise_estimate_gain: float = 0.1
+    # below this speed the VIP counts as standing and the heading (and the fix-to-fix turn rate)
+    # stays, so a standing VIP does not spin the drone round; a guided VIP walks at ~1.2 m/s
     min_walking_speed_m_s: float = 0.35
     walking_speed_sigmas: float = 1.5  # the speed must also exceed this many std of the velocity estimate
+    # bound of the heading filters' rate (and of the fix-to-fix turn rate): above the 60 deg/s of a
+    # walking U-turn, so a noisy velocity direction cannot swing "behind" faster than a walker turns
     max_heading_rate_rad_s: float = math.radians(90.0)
+    # the "behind" heading's critically damped filter: a corner at ~0.5 Hz, below the gait's ~0.9 Hz
+    # sway; it trails a turn by 2 x this x the rate, which the turn detector's fast filter covers
     heading_time_constant_s: float = 0.3
     # Fixes a second apart: a chord spans about a whole gait cycle, so the sway is averaged out
-    # before the filter sees it and the filter's lag is all cost (1 Hz PX4 walk, seeds 0-1: behind
-    # 22.4 / 121 -> 21.6 / 118 deg, minimum distance 3.37-3.45 -> 3.43-3.50 m, time back
-    # 6.4 -> 5.7 s, jerk unchanged; 0.15 s and 0.25 s do worse).  Used for fixes sparser than
-    # turn_detect_max_fix_interval_s.
+    # before the filter sees it and the filter's lag is all cost (0.15 s and 0.25 s did worse on
+    # the 1 Hz PX4 walk).  Used for fixes sparser than turn_detect_max_fix_interval_s.
     sparse_heading_time_constant_s: float = 0.2
     # Clean fixes a second apart tell a turn only at the next fix, and the velocity's direction
     # then still trails it (by 20-30 deg in a 60 deg/s U-turn).  Between such fixes the heading
     # filter is led on at the turn rate seen from one fix's velocity to the next: by
     # sparse_turn_lead_s at the fix, growing with the time since, up to sparse_turn_lead_max_s.
-    # Rates below sparse_turn_min_rate_deg_s are the walk's own wander and lead nothing.  A
-    # walking U-turn at 1 Hz is trailed by 52 deg RMS instead of 61 (test); on the PX4 walk see
-    # FollowerConfig.sparse_fix_tuning.  Alone it overshoots the end of a turn and the drone
-    # swung round late (time back 5.7 -> 10.5 s): the firmer sparse-fix MPC closes that.  The
-    # leads tried from the arc through three fixes, or decaying over 0.5 s, did no better over
-    # ten fix phases.  Noisy fixes (their fix-to-fix turn is noise) lead nothing.
+    # Alone it overshoots the end of a turn: the firmer sparse-fix MPC
+    # (FollowerConfig.sparse_fix_tuning) closes that.  Noisy fixes (their fix-to-fix turn is
+    # noise) lead nothing.
     sparse_turn_lead_s: float = 0.3
-    sparse_turn_lead_max_s: float = 1.0
-    sparse_turn_min_rate_deg_s: float = 10.0
+    sparse_turn_lead_max_s: float = 1.0  # one whole 1 Hz fix interval: the next fix measures the turn afresh
+    sparse_turn_min_rate_deg_s: float = 10.0  # fix-to-fix turn rates below this are the walk's own wander and lead nothing
     heading_time_constant_per_noise_s_m: float = 0.5  # added per metre of measured fix noise
-    stopped_turn_rate_time_constant_s: float = 0.2
+    stopped_turn_rate_time_constant_s: float = 0.2  # while the VIP stands the heading's rate decays with this: a stop ends the turn too
     # Turns told from the gait's sway (clean fixes at 2 Hz or more, a tracker's): a second, fast
     # heading filter runs beside the slow one; while walking straight the two differ only by the
     # sway, whose spread is measured, and a difference beyond turn_detect_sigmas of it (and at
     # least turn_detect_min_deg) is a turn, during which the fast filter's heading and rate are
     # reported.  Outside turns no turn rate is reported: the sway's +-0.2 rad/s times the 5 m lever
-    # was most of the drone's jerk on a straight walk (0.33 of 0.62 m/s^3).  0 sigmas: one filter.
+    # was most of the drone's jerk on a straight walk.  0 sigmas: one filter.
     turn_detect_sigmas: float = 3.0
-    turn_detect_min_deg: float = 6.0
+    turn_detect_min_deg: float = 6.0  # floor of the turn threshold: a walk with little measured sway does not read every wobble as a turn
     turn_detect_max_noise_m: float = 0.2  # noisier fixes: their noise would pass the test
     turn_detect_max_fix_interval_s: float = 0.5  # sparser fixes: too few to tell a turn in time
-    # 0.07 s (was 0.1): the PX4 walk at 10 Hz, seeds 0-4, behind max 96-99 -> 93-98 deg, minimum
-    # distance 3.57-3.70 -> 3.61-3.76 m, jerk RMS 0.68-0.69 -> 0.68-0.70; 0.05 s and less: jerk 0.70+
+    # the turn detector's fast heading filter: short enough to follow a turn within about half a
+    # second; shorter passes more sway on as jerk, longer trails the turn (0.07 s won on the PX4 walk)
     turning_heading_time_constant_s: float = 0.07
-    jitter_time_constant_s: float = 2.0
+    jitter_time_constant_s: float = 2.0  # the sway's spread is an EWMA over this: about two gait cycles, so it is the sway's, not one step's
     turn_report_time_constant_s: float = 0.15  # the hand-over between the filters
+    # a fix further than this many std (per measured dimension) from the prediction is a jump and
+    # is dropped, unless nothing was heard for 3 s; wide, so that a real stop or turn is never gated out
     gate_sigma: float = 6.0
     speed_change_time_constant_s: float = 0.3  # low-pass of the estimated speed's rate of change
     max_speed_change_m_s2: float = 1.5  # people change pace at 0.5-1 m/s^2
     # noisier positions (without a velocity in the fix) give a speed change that is mostly noise
     speed_change_max_noise_m: float = 0.3
-    # and fixes a second apart give a change a second old (1 Hz: jerk RMS 0.70 -> 0.78 m/s^3 with it)
+    # and fixes a second apart give a change a second old, which only adds jerk
     speed_change_max_fix_interval_s: float = 0.5
 
 

@@ -54,14 +54,11 @@ _HOLD_MODES = (Px4Mode.LOITER, Px4Mode.POSCTL)
 
 @dataclass(frozen=True)
 class FollowMePeerConfig:
-    """Who the endpoint says it is and what it reports as the FLW_TGT_* parameters.
+    """Who the endpoint says it is and what it reports as the FLW_TGT_* parameters."""
 
-    ``system_id`` 1 / ``component_id`` 1: PX4's, what follow-me senders expect of a vehicle.
-    """
-
-    system_id: int = 1
-    component_id: int = 1
-    heartbeat_period_s: float = 1.0
+    system_id: int = 1  # PX4's, what follow-me senders expect of a vehicle; another where the sender also talks to the vehicle itself
+    component_id: int = 1  # PX4's autopilot component (MAV_COMP_ID_AUTOPILOT1)
+    heartbeat_period_s: float = 1.0  # PX4's HEARTBEAT rate; senders judge the vehicle's mode (AUTO.FOLLOW_TARGET) from it
     distance_m: float = 8.0  # FLW_TGT_DST
     height_m: float = 8.0  # FLW_TGT_HT
     angle_deg: float = 180.0  # FLW_TGT_FA

@@ -61,26 +61,24 @@ class ExitAction(Enum):
 
 @dataclass(frozen=True)
 class OffboardConfig:
-    """Tunables of an offboard session (all durations wall-clock seconds).
+    """Tunables of an offboard session (all durations wall-clock seconds)."""
 
-    ``prestream_s``: how long setpoints flow before OFFBOARD is requested
-    (recent PX4 wants the signal present for more than 1 s).
-    ``mode_timeout_s``: how long to wait for telemetry to show a mode change.
-    ``stop_on_link_loss``: stop commanding when the link monitor declares the
-    link lost (PX4's own failsafe then takes over); False leaves it to the caller.
-    ``fresh_position_s``: the "hold here" first setpoint needs a local position
-    at most this old (PX4 sends LOCAL_POSITION_NED at 30 Hz on the API link),
-    waiting that long for one.
-    """
-
+    # setpoints per second from the session's own task: PX4 needs more than 2 Hz to stay in
+    # OFFBOARD; 50 Hz is the follower's Ruckig period, so every new setpoint goes out at once
     rate_hz: float = 50.0
-    prestream_s: float = 1.2
+    prestream_s: float = 1.2  # setpoints flow this long before OFFBOARD is requested: recent PX4 wants the signal present for more than 1 s
+    # how long telemetry may take to show a mode change: PX4 reports it in its 1 Hz HEARTBEAT, and
+    # SITL at 0.7x real time sends that every 1.46 s; 4 s allows for a lost one too
     mode_timeout_s: float = 4.0
-    exit_action: ExitAction = ExitAction.HOLD
+    exit_action: ExitAction = ExitAction.HOLD  # leaving the block: Hold where the session ended (LAND: land there)
+    # stop commanding when the link monitor declares the link lost, so PX4's own failsafe
+    # (COM_OBL_RC_ACT) takes over; False leaves the link-loss policy to the caller
     stop_on_link_loss: bool = True
+    # the "hold here" first setpoint needs a local position at most this old, waiting that long
+    # for one (PX4 sends LOCAL_POSITION_NED at 30 Hz on the API link: 1 s is 30 missed in a row)
     fresh_position_s: float = 1.0
-    fence: Geofence = field(default_factory=Geofence)
-    keep_send_times: int = 200_000
+    fence: Geofence = field(default_factory=Geofence)  # what every setpoint is checked against (flightstack.setpoints)
+    keep_send_times: int = 200_000  # send times kept for stats(): 66 min at 50 Hz, a few MB; older ones drop off
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and 2.0 < self.rate_hz <= 500.0):

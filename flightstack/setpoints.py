@@ -46,25 +46,27 @@ SUPPORTED_KINDS = ("position", "velocity", "acceleration", "position+velocity", 
 class Geofence:
     """Limits every setpoint must respect; heights are above the take-off ground, positive up.
 
-    The fence is a vertical cylinder of ``max_horizontal_distance_m`` around
-    ``center_ne_m`` (local NED north/east; None: home) between
-    ``min_height_m`` and ``max_height_m``. The methods take the fence's
-    reference, ``reference_ned_m`` = (home north, home east, the take-off
-    ground's down: :attr:`flightstack.VehicleState.fence_reference_ned_m`);
-    heights never ride on HOME_POSITION's altitude, which real PX4 moves by
-    1-2 m in the minutes after take-off.  Velocity setpoints are projected
-    ``velocity_lookahead_s`` ahead and refused if that point is outside the
-    fence and further out than the vehicle already is.
+    The fence is a vertical cylinder round ``center_ne_m`` between ``min_height_m``
+    and ``max_height_m``. The methods take the fence's reference,
+    ``reference_ned_m`` = (home north, home east, the take-off ground's down:
+    :attr:`flightstack.VehicleState.fence_reference_ned_m`); heights never ride on
+    HOME_POSITION's altitude, which real PX4 moves by 1-2 m in the minutes after take-off.
     """
 
+    # radius of the cylinder; ``buddydrone follow`` flies the default, so its walk stays within 100 m of
+    # home: a larger radius lets a walk go further, a smaller one stops a runaway sooner
     max_horizontal_distance_m: float = 100.0
-    min_height_m: float = 1.0
-    max_height_m: float = 30.0
+    min_height_m: float = 1.0  # floor: nothing in offboard flies lower (landing is PX4's Land); the follower keeps >= 0.5 m over the head
+    max_height_m: float = 30.0  # ceiling: well above the follower's 10 m band ceiling (BandConfig.max_height_m), so the follower never meets it
+    # m/s: faster velocity setpoints are refused; the follower's stream is capped at this
+    # (FollowerConfig.max_speed_xy_m_s), so it is never refused, and a walker needs far less
     max_horizontal_speed_m_s: float = 5.0
-    max_vertical_speed_m_s: float = 2.0
-    max_acceleration_m_s2: float = 5.0
+    max_vertical_speed_m_s: float = 2.0  # the follower climbs at most 1.5 m/s and sinks at most 1 m/s (follower_limits): never refused
+    max_acceleration_m_s2: float = 5.0  # norm; the follower's acceleration, drag feed-forward included, stays within 4.5 (max_setpoint_accel_m_s2)
+    # a velocity setpoint is refused (and a streamed one replaced by a hold) when flying it this
+    # long would leave the fence: longer holds off further from the edge, shorter lets a velocity run nearer it
     velocity_lookahead_s: float = 1.0
-    center_ne_m: tuple[float, float] | None = None
+    center_ne_m: tuple[float, float] | None = None  # the cylinder's axis (local NED north, east, metres); None: home
 
     def __post_init__(self) -> None:
         for name in ("max_horizontal_distance_m", "max_height_m", "max_horizontal_speed_m_s",

@@ -38,10 +38,9 @@ def _assert_within(s: dict[str, np.ndarray], lim: MotionLimits, tol: float = 1e-
     assert np.abs(np.diff(s["p"], axis=0) / DT - 0.5 * (v[1:] + v[:-1])).max() < 1e-3
 
 
-@pytest.mark.parametrize("split", [False, True], ids=["fixed-split", "split-along-target"])
 @pytest.mark.parametrize("limits", [MotionLimits(), follower_limits(MotionLimits())])
-def test_random_targets_never_exceed_velocity_acceleration_or_jerk(limits, split):
-    sm = SetpointSmoother(limits, DT, allocate_horizontal_limits=split)
+def test_random_targets_never_exceed_velocity_acceleration_or_jerk(limits):
+    sm = SetpointSmoother(limits, DT)
     sm.reset(0.0, np.zeros(3), np.zeros(3), np.zeros(3), 0.0)
     rng = np.random.default_rng(3)
 
