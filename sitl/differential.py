@@ -661,7 +661,9 @@ def disarmed_commands(f: Flight) -> None:
     f.arm("arm in OFFBOARD, no stream")
     f.wait(1.0)
     ground = f.client.position()
-    f.client.stream(MASK_POSITION_YAW, (float(ground[1]), float(ground[2]), float(ground[3])))
+    # 1 m below the ground, not at it: a setpoint at the estimated ground height lifted real PX4 off in one CI
+    # run ("Takeoff detected", the estimate had sunk a few cm), and the disarm that follows was then refused
+    f.client.stream(MASK_POSITION_YAW, (float(ground[1]), float(ground[2]), float(ground[3]) + 1.0))
     f.wait(1.5)
     f.arm("arm in OFFBOARD, streaming")
     f.wait(1.5)
