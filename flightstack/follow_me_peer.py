@@ -98,6 +98,7 @@ class FollowMePeer:
         self._last_heartbeat_s = -1e9
         self._requests: deque[str] = deque()
         self._lock = threading.Lock()
+        self._send_lock = threading.Lock()  # the receiver thread answers, the walk's loop sends cues: one writer at a time
         self.heartbeats_sent = 0
         self.commands_refused = 0
         self.bad_messages = 0
@@ -142,7 +143,8 @@ class FollowMePeer:
     # --- protocol ------------------------------------------------------------------------------
     def _send(self, method: str, *args) -> bool:
         try:
-            getattr(self._conn.mav, method)(*args)
+            with self._send_lock:
+                getattr(self._conn.mav, method)(*args)
         except (OSError, ValueError):  # no sender heard yet (udpin), or the socket went away
             return False
         return True
@@ -172,7 +174,7 @@ class FollowMePeer:
             self.commands_refused += 1
         self._send("command_ack_send", command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         if note:
-            self._statustext(mavlink.MAV_SEVERITY_WARNING, note)
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, note)
 
     def _param_index(self, msg) -> int | None:
         names = [p[0] for p in self.config.parameters()]
@@ -199,12 +201,13 @@ class FollowMePeer:
         wanted = decode_param_value(float(msg.param_value), int(msg.param_type) or ptype)
         self._param_value(index)  # the value in use: the sender sees whether its set took
         if wanted != value:
-            self._statustext(mavlink.MAV_SEVERITY_INFO, f"{name} stays {value:g}: " + (f"use {option}" if option else "fixed here"))
+            self.statustext(mavlink.MAV_SEVERITY_INFO, f"{name} stays {value:g}: " + (f"use {option}" if option else "fixed here"))
 
     def _param_value(self, index: int) -> None:
         params = self.config.parameters()
         name, value, ptype, _option = params[index]
         self._send("param_value_send", name.encode(), encode_param_value(value, ptype), ptype, len(params), index)
 
-    def _statustext(self, severity: int, text: str) -> None:
+    def statustext(self, severity: int, text: str) -> None:
+        """A STATUSTEXT to the sender (its app shows or reads it); MAV_SEVERITY ``severity``, 50 characters."""
         self._send("statustext_send", severity, text[:50].encode())  # one chunk: the texts are short

@@ -240,6 +240,14 @@ class OffboardSession:
                 log.debug("leaving offboard failed", exc_info=True)
         await self._end(self.end_reason or reason)
 
+    async def stop_commanding(self, reason: str) -> None:
+        """Stop streaming at once and command nothing more: a pilot, the GCS or PX4's failsafe has the vehicle.
+
+        Unlike :meth:`abort` no Hold is requested: switching modes on top of a take-over
+        would fight whoever took over."""
+        self._stop_commanding(reason)
+        await self._end(self.end_reason or reason)
+
     def stats(self) -> StreamStats:
         return stream_stats(list(self.send_times_s))
 

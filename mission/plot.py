@@ -7,9 +7,11 @@ and the figure carries the OSM attribution the ODbL asks for.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -30,8 +32,14 @@ def plot_route(
     cues: list[Cue] | None = None,
     title: str | None = None,
     dpi: int = 150,
+    tracks: dict[str, tuple[Sequence[float], Sequence[float]]] | None = None,
+    view_margin_m: float | None = None,
 ) -> Path:
-    """Draw the walking network (grey), closed ways (red), the original route (dashed) and the route (blue)."""
+    """Draw the walking network (grey), closed ways (red), the original route (dashed) and the route (blue).
+
+    ``tracks``: flown or walked paths to draw over it, label -> (latitudes, longitudes), e.g. the
+    VIP's fixes and the drone's positions of a guided walk.  ``view_margin_m``: show only the route
+    and tracks with this much of the streets round them (None: the whole map)."""
     path = Path(path)
     fig, ax = plt.subplots(figsize=(8, 8))
     try:
@@ -48,10 +56,20 @@ def plot_route(
         if len(route.latitudes_deg):
             ax.plot(route.longitudes_deg[0], route.latitudes_deg[0], "o", color="#2ca02c", markersize=9, zorder=6, label="start")
             ax.plot(route.longitudes_deg[-1], route.latitudes_deg[-1], "s", color="#9467bd", markersize=9, zorder=6, label="destination")
+        for (label, (lats, lons)), colour in zip((tracks or {}).items(), ("#17becf", "#e377c2", "#8c564b")):
+            if len(lats):
+                ax.plot(lons, lats, "-", color=colour, linewidth=1.2, alpha=0.9, zorder=6, label=label)
         for cue in cues or []:
             if cue.action.startswith(("turn", "bear")):
                 ax.annotate(cue.onto, (cue.longitude_deg, cue.latitude_deg), fontsize=6, zorder=7, xytext=(3, 3), textcoords="offset points")
         ax.autoscale_view()
+        if view_margin_m is not None and len(route.latitudes_deg):
+            lats = np.concatenate([route.latitudes_deg, *[np.asarray(t[0], float) for t in (tracks or {}).values() if len(t[0])]])
+            lons = np.concatenate([route.longitudes_deg, *[np.asarray(t[1], float) for t in (tracks or {}).values() if len(t[1])]])
+            dlat = view_margin_m / 111_320.0
+            dlon = dlat / math.cos(math.radians(float(np.mean(lats))))
+            ax.set_xlim(float(lons.min()) - dlon, float(lons.max()) + dlon)
+            ax.set_ylim(float(lats.min()) - dlat, float(lats.max()) + dlat)
         mid_lat = float(network.node_lat.mean())
         ax.set_aspect(1.0 / math.cos(math.radians(mid_lat)))
         ax.set_xlabel("longitude (deg)")

@@ -51,6 +51,7 @@ SUBCOMMANDS: tuple[Subcommand, ...] = (
     Subcommand("simulate", "mission.cli.simulate", "a whole guided walk: OSM route, mock PX4, MAVSDK, MPC follower, camera"),
     Subcommand("sitl", "mission.cli.mock_autopilot", "run the PX4-faithful mock autopilot (MAVLink over UDP)"),
     Subcommand("plan", "mission.cli.plan", "plan a walking route on OpenStreetMap and export it"),
+    Subcommand("guide", "mission.cli.guide", "guide a VIP on a real vehicle: route, take-off, follow from behind, cues, land"),
     Subcommand("follow", "mission.cli.follow", "follow a FOLLOW_TARGET sender (phone/QGC) like PX4 Follow-Me, with the MPC follower"),
     Subcommand("perceive", "mission.cli.perceive", "run the local planner on images, video or a camera"),
     Subcommand("calibrate-depth", "mission.cli.calibrate_depth", "fit relative-depth-to-metres calibration from a CSV"),

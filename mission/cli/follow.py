@@ -142,29 +142,6 @@ async def _autopilot_limits(vehicle) -> tuple[MotionLimits, dict[str, float]]:
     return limits, values
 
 
-async def _leave_holding(vehicle) -> None:
-    """On any way out after an error: a vehicle in the air is left in Hold (or whatever a pilot,
-    GCS or failsafe chose), and the user is told which."""
-    from flightstack import FlightMode, FlightstackError
-
-    state = vehicle.state()
-    if not (state.armed and state.in_air):
-        print(f"vehicle on the ground ({'armed' if state.armed else 'disarmed'})", flush=True)
-        return
-    safe = (FlightMode.HOLD, FlightMode.LAND, FlightMode.RETURN_TO_LAUNCH)
-    if state.flight_mode not in safe and state.flight_mode != FlightMode.OFFBOARD:
-        print(f"vehicle in {state.flight_mode.value}, chosen by the pilot, GCS or failsafe: left to it", flush=True)
-        return
-    if state.flight_mode == FlightMode.OFFBOARD:  # our session is gone: never leave OFFBOARD to the loss failsafe
-        try:
-            state = await vehicle.hold()
-        except FlightstackError as exc:
-            print(f"could not switch to Hold ({exc}): PX4's offboard-loss failsafe takes over", flush=True)
-            return
-    height = state.global_position.relative_altitude_m
-    print(f"vehicle left in {state.flight_mode.value}, {height:.1f} m above home", flush=True)
-
-
 async def _follow(args: argparse.Namespace) -> int:
     from controllers.autopilot_limits import with_autopilot_gains
     from controllers.follower import (
@@ -178,6 +155,7 @@ async def _follow(args: argparse.Namespace) -> int:
     from flightstack.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
     from flightstack.follow_target import FollowTargetReceiver
     from flightstack.local_frame import LocalFrame
+    from mission.safe_exit import leave_holding
 
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -303,10 +281,10 @@ async def _follow(args: argparse.Namespace) -> int:
             if args.report:
                 Path(args.report).write_text(json.dumps(figures, indent=2), encoding="utf-8")
         except FlightstackError as exc:
-            await _leave_holding(vehicle)
+            await leave_holding(vehicle)
             raise UserError(f"flight stack: {exc}", 5) from exc
         except BaseException:
-            await _leave_holding(vehicle)
+            await leave_holding(vehicle)
             raise
         finally:
             await vehicle.close()

@@ -1,0 +1,458 @@
+"""``buddydrone guide``'s engine: the walk manager flown through a real vehicle, fed by the VIP's phone.
+
+Why it exists: :class:`mission.manager.WalkManager` decides, this module does.
+It is the shell round the manager and its ports:
+
+* the vehicle is a :class:`flightstack.Vehicle` behind a MAVSDK URL (real PX4,
+  PX4 SITL or the mock: nothing here knows which);
+* the VIP's position comes as FOLLOW_TARGET from a phone or QGroundControl
+  (:class:`flightstack.follow_target.FollowTargetReceiver`, the same endpoint
+  ``buddydrone follow`` listens on; in simulation the simulated walker sends
+  it too, so simulation takes the real path);
+* cues go to a :class:`mission.cue_sinks.CueFanout` (log, report, speech, the phone);
+* an optional camera (``perception.frame_source``) feeds the paper's local
+  planner; without one the walk is guided by GPS alone (and says so).
+
+One loop at the follower's setpoint rate (50 Hz): read the VIP's fixes and the
+vehicle's telemetry, step the manager (10 Hz), act on its command (take off,
+open the offboard session, follow, hold, land, or stop commanding at once),
+stream the follower's setpoint.  Slow actions (take-off, entering OFFBOARD,
+landing) run as tasks, so the manager keeps watching while they happen.
+Every exit path leaves the vehicle landed or holding, and says which.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import time
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from controllers.autopilot_limits import read_autopilot_limits, with_autopilot_gains
+from controllers.follower import STOP, VIP_LOST, Follower, FollowerConfig, VehicleKinematics
+from controllers.geometry import BandConfig, derive_band
+from flightstack import FlightstackError, Geofence, Vehicle
+from flightstack.follow_me_peer import FollowMePeerConfig
+from flightstack.follow_target import FollowTargetReceiver, TargetFix
+from flightstack.local_frame import LocalFrame
+from flightstack.offboard import OffboardSession
+from mission.cue_sinks import CueFanout, StatusTextSink
+from mission.cues import RouteTracker, turn_by_turn
+from mission.errors import MissionError
+from mission.geodesy import distance_m
+from mission.manager import (
+    TERMINAL_STATES,
+    CommandKind,
+    ManagerConfig,
+    ManagerInputs,
+    ManagerOutputs,
+    VehicleCommand,
+    VehicleSnapshot,
+    VipFix,
+    WalkManager,
+    WalkState,
+)
+from mission.osm_map import load_walk_graph
+from mission.routing import Route, RoutePlanner
+from mission.safe_exit import leave_holding
+
+__all__ = ["GuideConfig", "GuideError", "GuideReport", "GuidedWalkOnVehicle"]
+
+log = logging.getLogger("mission.guide")
+
+
+class GuideError(MissionError):
+    """The walk cannot start (bad input, no VIP, no route, vehicle unusable): the message says why."""
+
+
+@dataclass(frozen=True)
+class GuideConfig:
+    """What to walk and the limits round it (units in the names)."""
+
+    destination: tuple[float, float]  # where the VIP wants to go (latitude, longitude)
+    start: tuple[float, float] | None = None  # where the VIP should be; None: wherever their first fix puts them
+    map_path: str | None = None  # an OSM XML extract; None: the bundled Aberdeen map
+    vip_start_radius_m: float = 25.0  # the first fix within this of --from: a phone's GNSS error plus a few steps
+    first_fix_timeout_s: float = 30.0  # the phone's app must be sending before the drone flies anywhere
+    fence_margin_m: float = 30.0  # the fence reaches this far beyond the route's farthest point: the VIP may stray, the drone follows
+    fence_max_height_m: float = BandConfig().max_height_m + 2.0  # the band's ceiling plus a climb's overshoot
+    px4_fence_extra_m: float = 10.0  # PX4's own fence (GF_*) this far outside ours: ours refuses first, PX4's catches the rest
+    manager_rate_hz: float = 10.0  # decisions 10 times a second: a walking VIP moves 12 cm between them
+    link_lost_exit_s: float = 60.0  # link lost this long: PX4's failsafe has had the vehicle for a minute; we end
+    max_duration_s: float = 3600.0  # an hour's walk is the battery's limit of a small quadrotor
+    out_dir: Path | None = None  # the report folder (walk.json, walk.png); None: no files
+
+    def __post_init__(self) -> None:
+        for name in ("vip_start_radius_m", "first_fix_timeout_s", "fence_margin_m", "fence_max_height_m", "px4_fence_extra_m",
+                     "manager_rate_hz", "link_lost_exit_s", "max_duration_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise GuideError(f"{name} must be positive and finite, got {value}")
+
+
+@dataclass
+class GuideReport:
+    """What happened, for walk.json (keys shared with ``buddydrone simulate``'s report)."""
+
+    arrived: bool = False
+    reroutes: int = 0
+    walked_m: float = 0.0
+    duration_s: float = 0.0
+    route_length_m: float = 0.0
+    end_state: str = ""
+    end_reason: str = ""
+    in_band_share: float = math.nan
+    distance_mean_m: float = math.nan
+    height_mean_m: float = math.nan
+    guidance: str = "gps"
+    fence: dict = field(default_factory=dict)
+    transitions: list[dict] = field(default_factory=list)
+    cues: list[dict] = field(default_factory=list)
+    vip_track: list[tuple[float, float]] = field(default_factory=list)
+    drone_track: list[tuple[float, float]] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        def num(v: float) -> float | None:
+            return round(v, 3) if math.isfinite(v) else None
+
+        return {
+            "arrived": self.arrived, "reroutes": self.reroutes, "walked_m": num(self.walked_m), "duration_s": num(self.duration_s),
+            "route_length_m": num(self.route_length_m), "end_state": self.end_state, "end_reason": self.end_reason,
+            "in_band_share": num(self.in_band_share), "distance_mean_m": num(self.distance_mean_m),
+            "height_mean_m": num(self.height_mean_m), "guidance": self.guidance, "fence": self.fence,
+            # measured only where the truth is known (buddydrone simulate): a real walk has no ground truth
+            "vip_collisions": None, "min_clearance_m": None, "vip_in_image_share": None, "cue_latency_s": None,
+            "transitions": self.transitions, "cues": self.cues,
+        }
+
+
+class GuidedWalkOnVehicle:
+    """One guided walk on the vehicle at ``vehicle_url``, the VIP's fixes arriving on ``vip_url``."""
+
+    def __init__(self, config: GuideConfig, *, vehicle_url: str, vip_url: str, cues: CueFanout,
+                 vip_peer: FollowMePeerConfig | None = None, say: Callable[[str], None] = print) -> None:
+        self.config = config
+        self.vehicle_url = vehicle_url
+        self.vip_url = vip_url
+        self.cues = cues
+        self.vip_peer = vip_peer or FollowMePeerConfig()
+        self.say = say
+        self.report = GuideReport()
+        self._session: OffboardSession | None = None
+        self._task: asyncio.Task | None = None
+        self._refused: str | None = None
+        self._stopped_commanding = False
+
+    # --- the whole walk ---------------------------------------------------------------------------
+    async def run(self, abort: asyncio.Event) -> GuideReport:
+        """Connect, check, plan, fly the walk; ``abort`` set (Ctrl-C): Hold, then Land."""
+        try:
+            receiver = FollowTargetReceiver(self.vip_url, self.vip_peer)
+        except (OSError, ValueError) as exc:
+            raise GuideError(f"cannot listen for the VIP's FOLLOW_TARGET on {self.vip_url}: {exc}") from exc
+        self.cues.sinks.append(StatusTextSink(receiver.peer.statustext))  # the cues on the VIP's phone too
+        try:
+            try:
+                vehicle = await Vehicle.connect(self.vehicle_url, timeout_s=15.0)
+            except FlightstackError as exc:
+                raise GuideError(f"cannot connect to the vehicle at {self.vehicle_url}: {exc}") from exc
+            try:
+                await self._walk(vehicle, receiver, abort)
+            except BaseException:
+                await self._end_session("the walk stopped on an error")
+                await leave_holding(vehicle)
+                raise
+            finally:
+                await self._cancel_task()
+                await vehicle.close()
+        finally:
+            receiver.close()
+        self._write_outputs()
+        return self.report
+
+    async def _walk(self, vehicle: Vehicle, receiver: FollowTargetReceiver, abort: asyncio.Event) -> None:
+        origin = await vehicle.gps_global_origin()
+        frame = LocalFrame(origin.latitude_deg, origin.longitude_deg, origin.altitude_m)
+        limits, params, failures = await read_autopilot_limits(vehicle)
+        if failures:
+            self.say(f"could not read {', '.join(failures)} from the autopilot: PX4's defaults used for them")
+        first = await self._first_fix(vehicle, receiver, abort)
+        route, planner = self._plan(first)
+        self.report.route_length_m = route.length_m
+        self._route_planner, self._route, self._first_route = planner, route, route
+        fence = await self._fences(vehicle, frame, route)
+        follower_cfg = with_autopilot_gains(FollowerConfig(), params)
+        follower = await asyncio.to_thread(Follower, follower_cfg, limits)  # ~1 s of CPU: off the event loop
+        target_h = follower.target_height_above_head_m + follower_cfg.vip.height_m
+        manager = WalkManager(ManagerConfig(vip=follower_cfg.vip, takeoff_height_m=target_h))
+        self.report.guidance = "gps"
+        self.say(f"route {route.length_m:.0f} m, {len(turn_by_turn(route))} cues; following at {follower.target_distance_m:.1f} m, "
+                 f"{target_h:.1f} m high; no camera: guiding by GPS alone (no obstacle warnings)")
+        await self._loop(vehicle, receiver, frame, fence, follower, manager, abort)
+
+    # --- pre-flight -------------------------------------------------------------------------------
+    async def _first_fix(self, vehicle: Vehicle, receiver: FollowTargetReceiver, abort: asyncio.Event) -> TargetFix:
+        cfg = self.config
+        self.say(f"waiting for the VIP's FOLLOW_TARGET on {self.vip_url} ...")
+        deadline = time.monotonic() + cfg.first_fix_timeout_s
+        while time.monotonic() < deadline and not abort.is_set():
+            receiver.peer.armed = vehicle.state().armed
+            fixes = [f for f in receiver.drain() if math.isfinite(f.latitude_deg) and math.isfinite(f.longitude_deg)]
+            if fixes:
+                fix = fixes[-1]
+                if cfg.start is not None:
+                    off = distance_m(cfg.start[0], cfg.start[1], fix.latitude_deg, fix.longitude_deg)
+                    if off > cfg.vip_start_radius_m:
+                        raise GuideError(f"the VIP is {off:.0f} m from the start (--from); within {cfg.vip_start_radius_m:g} m is needed")
+                return fix
+            await asyncio.sleep(0.1)
+        raise GuideError("stopped before the VIP was heard" if abort.is_set() else
+                         f"no FOLLOW_TARGET from the VIP on {self.vip_url} within {cfg.first_fix_timeout_s:g} s")
+
+    def _plan(self, first: TargetFix) -> tuple[Route, RoutePlanner]:
+        cfg = self.config
+        start = cfg.start or (first.latitude_deg, first.longitude_deg)
+        try:
+            planner = RoutePlanner(load_walk_graph(cfg.map_path))
+            return planner.route(start, cfg.destination), planner
+        except MissionError as exc:
+            raise GuideError(f"no walking route: {exc}") from exc
+
+    async def _fences(self, vehicle: Vehicle, frame: LocalFrame, route: Route) -> Geofence:
+        """Our fence (every setpoint checked) round the route, and PX4's own (GF_*) a little outside it."""
+        cfg = self.config
+        ned = frame.to_ned(route.latitudes_deg, route.longitudes_deg)
+        radius = float(np.max(np.hypot(ned[:, 0], ned[:, 1]))) + cfg.fence_margin_m
+        fence = Geofence(max_horizontal_distance_m=radius, max_height_m=cfg.fence_max_height_m)
+        px4 = {"GF_MAX_HOR_DIST": radius + cfg.px4_fence_extra_m, "GF_MAX_VER_DIST": cfg.fence_max_height_m + cfg.px4_fence_extra_m}
+        try:
+            for name, value in px4.items():
+                await vehicle.params.set_float(name, value)
+            await vehicle.params.set_int("GF_ACTION", 2)  # breach: Hold (PX4's enum: 2 = Hold mode)
+            px4_state = "set"
+        except FlightstackError as exc:
+            px4_state = f"not set ({exc}); our own fence still refuses every setpoint outside it"
+            self.say(f"PX4's geofence {px4_state}")
+        self.report.fence = {"radius_m": round(radius, 1), "max_height_m": cfg.fence_max_height_m,
+                             "px4": {k: round(v, 1) for k, v in px4.items()} | {"GF_ACTION": 2}, "px4_state": px4_state}
+        return fence
+
+    # --- the loop -----------------------------------------------------------------------------------
+    async def _loop(self, vehicle: Vehicle, receiver: FollowTargetReceiver, frame: LocalFrame, fence: Geofence,
+                    follower: Follower, manager: WalkManager, abort: asyncio.Event) -> None:
+        cfg = self.config
+        period = 1.0 / follower.config.setpoint_rate_hz
+        decide_every = max(1, round(follower.config.setpoint_rate_hz / cfg.manager_rate_hz))
+        band = derive_band(follower.config.camera, follower.config.vip, follower.config.band)
+        tracker = RouteTracker(self._route)
+        t0 = time.monotonic()
+        tick, route_id, replan_failed = 0, 0, None
+        last_fix: VipFix | None = None
+        last_latlon: tuple[float, float] | None = None
+        link_lost_since: float | None = None
+        in_band: list[bool] = []
+        distances: list[float] = []
+        heights: list[float] = []
+        settled_at: float | None = None
+        out: ManagerOutputs | None = None
+        while True:
+            t = time.monotonic() - t0
+            state = vehicle.state()
+            receiver.peer.armed = state.armed
+            ground_down = state.ground_down_m if math.isfinite(state.ground_down_m) else 0.0
+            for fx in receiver.drain():
+                if not (math.isfinite(fx.latitude_deg) and math.isfinite(fx.longitude_deg)):
+                    continue
+                n, e, _ = frame.to_ned(fx.latitude_deg, fx.longitude_deg)
+                ned = (float(n), float(e), ground_down)
+                t_fix = fx.received_monotonic_s - t0
+                vel = None if fx.velocity_ned_m_s is None else np.array([fx.velocity_ned_m_s[0], fx.velocity_ned_m_s[1], 0.0])
+                follower.observe_vip(t_fix, np.array(ned), vel, None)
+                if last_latlon is not None:
+                    step = distance_m(last_latlon[0], last_latlon[1], fx.latitude_deg, fx.longitude_deg)
+                    self.report.walked_m += step if step < 10.0 else 0.0  # a GNSS jump is not a walk
+                last_fix, last_latlon = VipFix(t_fix, ned), (fx.latitude_deg, fx.longitude_deg)
+                self.report.vip_track.append(last_latlon)
+            if tick % decide_every == 0:
+                progress = tracker.progress(*last_latlon) if last_latlon is not None else None
+                snapshot = VehicleSnapshot.from_state(state, offboard_active=self._session is not None and self._session.active,
+                                                      refused=self._refused)
+                out = manager.step(ManagerInputs(t, snapshot, last_fix, None, progress, route_id, (), replan_failed, abort.is_set()))
+                for cue in out.cues:
+                    self.cues.say(cue)
+                for tr in out.transitions:
+                    self.report.transitions.append({"time_s": round(tr.time_s, 2), "from": tr.from_state.value, "to": tr.to_state.value,
+                                                    "reason": tr.reason})
+                    self.say(f"{tr.time_s:7.1f} s  {tr.from_state.value} -> {tr.to_state.value}: {tr.reason}")
+                    if tr.to_state == WalkState.GUIDE and settled_at is None:
+                        settled_at = t + 10.0  # the drone settles behind the VIP in a few seconds; judge the band after
+                if out.replan is not None:
+                    route_id, replan_failed, tracker = self._replan(out, route_id, tracker)
+                if out.command_changed:
+                    await self._act(out.command, vehicle, follower, fence, t)
+                if out.state in TERMINAL_STATES:
+                    break
+                if out.state in (WalkState.LINK_LOST, WalkState.LINK_RESTORED):
+                    link_lost_since = t if link_lost_since is None else link_lost_since
+                    if t - link_lost_since > cfg.link_lost_exit_s:
+                        self.say(f"link lost {cfg.link_lost_exit_s:g} s ago: PX4's failsafe has the vehicle; ending")
+                        break
+                else:
+                    link_lost_since = None
+                if t > cfg.max_duration_s:
+                    abort.set()
+            if out is not None and out.command.kind in (CommandKind.FOLLOW, CommandKind.HOLD, CommandKind.CLIMB):
+                await self._stream(vehicle, follower, t, t0)
+            if self._session is not None and self._session.active and follower.state not in (STOP, VIP_LOST):
+                est = follower.estimator.estimate(t)
+                pos = np.array(state.position_ned_m, float)
+                if est is not None and np.all(np.isfinite(pos)):
+                    d = float(np.hypot(*(pos[:2] - est.position_ned_m[:2])))
+                    h = float(state.height_m)
+                    if settled_at is not None and t >= settled_at and math.isfinite(h):
+                        in_band.append(band.contains(d, h - follower.config.vip.height_m))
+                        distances.append(d)
+                        heights.append(h)
+            if tick % 25 == 0 and math.isfinite(state.global_position.latitude_deg):
+                self.report.drone_track.append((state.global_position.latitude_deg, state.global_position.longitude_deg))
+            tick += 1
+            await asyncio.sleep(max(0.0, t0 + tick * period - time.monotonic()))
+        await self._cancel_task()
+        self._finish(manager, out, in_band, distances, heights, time.monotonic() - t0)
+
+    def _replan(self, out: ManagerOutputs, route_id: int, tracker: RouteTracker) -> tuple[int, str | None, RouteTracker]:
+        """Close the way near the VIP and plan on to the destination from where they stand."""
+        request = out.replan
+        assert request is not None
+        if not self.report.vip_track:
+            return route_id, "no VIP position to plan from", tracker
+        lat, lon = self.report.vip_track[-1]
+        planner = self._route_planner
+        try:
+            planner.block_near(lat, lon, 4.0)
+            route = planner.route((lat, lon), self.config.destination)
+        except MissionError as exc:
+            return route_id, str(exc), tracker
+        self._route = route
+        self.report.reroutes += 1
+        self.say(f"re-planned ({request.reason}): a new route of {route.length_m:.0f} m")
+        return route_id + 1, None, RouteTracker(route)
+
+    # --- acting on the manager's command ----------------------------------------------------------
+    async def _act(self, command: VehicleCommand, vehicle: Vehicle, follower: Follower, fence: Geofence, t: float) -> None:
+        kind = command.kind
+        if self._stopped_commanding:
+            return  # after a take-over or link loss nothing of ours reaches the vehicle again
+        if kind is CommandKind.ARM_AND_TAKEOFF:
+            await self._start(self._takeoff(vehicle, command.metres))
+        elif kind is CommandKind.START_FOLLOWING:
+            await self._start(self._open_session(vehicle, fence))
+        elif kind is CommandKind.FOLLOW:
+            if follower.state == STOP:
+                follower.resume(t)
+        elif kind in (CommandKind.HOLD, CommandKind.CLIMB):
+            if follower.state not in (STOP, VIP_LOST):  # VIP lost: the follower holds and climbs by itself
+                follower.stop(t)
+        elif kind is CommandKind.LAND:
+            await self._start(self._land(vehicle))
+        elif kind is CommandKind.STOP_COMMANDING:
+            self._stopped_commanding = True
+            await self._cancel_task()
+            if self._session is not None and self._session.active:
+                await self._session.stop_commanding("the walk manager stopped commanding (take-over or link loss)")
+
+    async def _start(self, action: Awaitable[None]) -> None:
+        await self._cancel_task()
+        self._refused = None
+        self._task = asyncio.ensure_future(action)
+
+    async def _cancel_task(self) -> None:
+        task, self._task = self._task, None
+        if task is not None and not task.done():
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+
+    async def _takeoff(self, vehicle: Vehicle, height_m: float) -> None:
+        try:
+            await vehicle.arm()
+            await vehicle.takeoff(height_m)
+        except FlightstackError as exc:
+            self._refused = f"take-off refused: {exc}"
+
+    async def _open_session(self, vehicle: Vehicle, fence: Geofence) -> None:
+        session = vehicle.offboard(fence=fence)
+        try:
+            await session.__aenter__()
+        except FlightstackError as exc:
+            self._refused = f"OFFBOARD refused: {exc}"
+            return
+        self._session = session
+
+    async def _land(self, vehicle: Vehicle) -> None:
+        try:
+            await self._end_session("landing")
+            await vehicle.land()
+        except FlightstackError as exc:
+            self._refused = f"LAND refused: {exc}"
+
+    async def _end_session(self, why: str) -> None:
+        session, self._session = self._session, None
+        if session is not None:
+            try:
+                await session.__aexit__(None, None, None)  # Hold while still streaming, then stop: no gap for the failsafe
+            except FlightstackError as exc:
+                log.error("leaving offboard (%s) failed: %s", why, exc)
+
+    async def _stream(self, vehicle: Vehicle, follower: Follower, t: float, t0: float) -> None:
+        session = self._session
+        if session is None or not session.active:
+            return
+        s = vehicle.state()
+        t_pos = s.position_stamp_s - t0 if math.isfinite(s.position_stamp_s) else t  # stamped when the position arrived
+        kin = VehicleKinematics(t_pos, np.array(s.position_ned_m, float), np.array(s.velocity_ned_m_s, float), float(s.yaw_rad))
+        if not (np.all(np.isfinite(kin.position_ned_m)) and math.isfinite(kin.yaw_rad)):
+            return  # no fresh estimate: the session keeps streaming its last (checked) setpoint
+        sp = follower.step(t, kin)
+        try:
+            await session.set(position_ned_m=tuple(sp.position_ned_m), velocity_ned_m_s=tuple(sp.velocity_ned_m_s),
+                              acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2), yaw_rad=follower.yaw_setpoint_without_rate(sp))
+        except FlightstackError as exc:  # a refused setpoint (fence, NaN) is logged; the last good one keeps streaming
+            log.warning("setpoint refused: %s", exc)
+
+    # --- the report ---------------------------------------------------------------------------------
+    def _finish(self, manager: WalkManager, out: ManagerOutputs | None, in_band: list[bool], distances: list[float],
+                heights: list[float], duration_s: float) -> None:
+        r = self.report
+        r.duration_s = duration_s
+        r.end_state = manager.state.value
+        r.end_reason = manager.history[-1].reason if manager.history else ""
+        r.arrived = any(h.to_state == WalkState.ARRIVE for h in manager.history)
+        r.in_band_share = float(np.mean(in_band)) if in_band else math.nan
+        r.distance_mean_m = float(np.mean(distances)) if distances else math.nan
+        r.height_mean_m = float(np.mean(heights)) if heights else math.nan
+        recording = next((s for s in self.cues.sinks if hasattr(s, "to_json")), None)
+        r.cues = recording.to_json() if recording is not None else []
+        self.say(f"walk ended in {r.end_state} after {duration_s:.0f} s: {r.end_reason}")
+
+    def _write_outputs(self) -> None:
+        out_dir = self.config.out_dir
+        if out_dir is None or not hasattr(self, "_route"):
+            return
+        from mission.plot import plot_route
+
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "walk.json").write_text(json.dumps(self.report.to_json(), indent=2), encoding="utf-8")
+        r = self.report
+        tracks = {"VIP (FOLLOW_TARGET fixes)": tuple(zip(*r.vip_track)) if r.vip_track else ((), ()),
+                  "drone": tuple(zip(*r.drone_track)) if r.drone_track else ((), ())}
+        original = self._first_route if r.reroutes else None
+        plot_route(out_dir / "walk.png", self._route_planner.network, self._route, original_route=original,
+                   cues=turn_by_turn(self._route), title=f"guided walk: {r.end_state}, {r.walked_m:.0f} m walked",
+                   tracks=tracks, view_margin_m=40.0)
+
