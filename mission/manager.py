@@ -225,7 +225,10 @@ class ManagerConfig:
     # the follower's band point for the default camera and VipModel (h'' 1.7 m + h' ~1.8 m); the shell passes
     # the follower's own target height so the approach starts at the height it will fly
     takeoff_height_m: float = 3.5
-    takeoff_tolerance_m: float = 0.3  # PX4's take-off ends a little short of the target (its acceptance radius)
+    # PX4's take-off ends when it loiters, within NAV_MC_ALT_RAD of a target that rides on home's altitude (which
+    # real PX4 corrects by 1-2 m in the first minutes): 5.3 m asked ended 4.4-4.6 m above the ground on PX4 SITL,
+    # once 2.4 m.  Clear of the VIP's head by this much is enough: the follower climbs the rest in OFFBOARD
+    takeoff_head_clearance_m: float = 0.5
     takeoff_timeout_s: float = 30.0  # 3.5 m at PX4's 1 m/s take-off speed takes ~4 s; 30 s means it is stuck
     battery_takeoff_fraction: float = 0.5  # a 20-30 min walk on a small quadrotor needs at least half a battery
     # land ourselves above PX4's BAT_LOW_THR (0.15), whose failsafe may be RTL: flying home away from the VIP
@@ -564,11 +567,14 @@ class WalkManager:
 
     def _takeoff(self, inputs: ManagerInputs, decision: LocalDecision | None) -> None:
         v, cfg = inputs.vehicle, self.config
-        if v.in_air and _finite(v.height_m) and v.height_m >= cfg.takeoff_height_m - cfg.takeoff_tolerance_m:
+        done = v.in_air and v.flight_mode == FlightMode.HOLD  # PX4's take-off is over: it loiters
+        enough = min(cfg.takeoff_height_m - 0.3, cfg.vip.height_m + cfg.takeoff_head_clearance_m)
+        if done and _finite(v.height_m) and v.height_m >= enough:
             self._following_requested_s = None
             self._go(WalkState.ACQUIRE, f"take-off done at {v.height_m:.1f} m: looking for the VIP")
         elif self._now - self._entered_s > cfg.takeoff_timeout_s:
-            self._go(WalkState.LAND, f"take-off did not reach {cfg.takeoff_height_m:.1f} m within {cfg.takeoff_timeout_s:.0f} s: landing")
+            self._go(WalkState.LAND, f"take-off did not reach {cfg.takeoff_height_m:.1f} m within {cfg.takeoff_timeout_s:.0f} s "
+                                     f"({v.height_m:.1f} m, {v.flight_mode.value}, {'in the air' if v.in_air else 'on the ground'}): landing")
 
     def _acquire(self, inputs: ManagerInputs, decision: LocalDecision | None) -> None:
         v, cfg = inputs.vehicle, self.config
