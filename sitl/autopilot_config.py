@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightstack.px4_modes import Px4Mode
+from sitl.px4_ports import Px4Ports
 from sitl.vehicle_model import WindModel
 
 PX4_DEFAULT_HOME = (47.397742, 8.545594, 488.0)
@@ -49,24 +50,29 @@ class SitlConfig:
             raise ValueError(f"physics_rate_hz must be within [20, 1000], got {self.physics_rate_hz}")
 
     @property
+    def ports(self) -> Px4Ports:
+        """PX4's port layout for this instance (the mock listens and sends where PX4 SITL would)."""
+        return Px4Ports(self.instance)
+
+    @property
     def system_id(self) -> int:
-        return self.instance + 1
+        return self.ports.system_id
 
     @property
     def gcs_local_port(self) -> int:
-        return 18570 + self.instance
+        return self.ports.gcs_local_port
 
     @property
     def gcs_remote_port(self) -> int:
-        return 14550
+        return self.ports.gcs_remote_port
 
     @property
     def api_local_port(self) -> int:
-        return 14580 + self.instance
+        return self.ports.api_local_port
 
     @property
     def api_remote_port(self) -> int:
-        return 14540 + self.instance
+        return self.ports.api_remote_port
 
 
 @dataclass(frozen=True)

@@ -25,9 +25,10 @@ import tempfile
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Self
+
+from sitl.px4_ports import Px4Ports
 
 log = logging.getLogger("sitl.px4_sitl")
 
@@ -74,37 +75,6 @@ def runnable_tree(build_dir: Path, scratch: Path) -> Path:
     (tree / "etc").symlink_to(build_dir / "etc")
     (tree / "run-px4-sitl").symlink_to(build_dir / "run-px4-sitl")
     return tree
-
-
-@dataclass(frozen=True)
-class Px4Ports:
-    """UDP ports of PX4 SITL instance N (``px4-rc.mavlink``); system id N+1."""
-
-    instance: int
-
-    @property
-    def system_id(self) -> int:
-        return self.instance + 1
-
-    @property
-    def api_remote_port(self) -> int:
-        """Where PX4's API/offboard link sends (MAVSDK listens here: ``udpin://0.0.0.0:PORT``)."""
-        return 14540 + self.instance
-
-    @property
-    def api_local_port(self) -> int:
-        """Where PX4's API/offboard link listens."""
-        return 14580 + self.instance
-
-    @property
-    def gcs_local_port(self) -> int:
-        """Where PX4's GCS link listens (a ground station sends here; PX4 answers the sender)."""
-        return 18570 + self.instance
-
-    @property
-    def api_url(self) -> str:
-        """MAVSDK's URL for the API link."""
-        return f"udpin://0.0.0.0:{self.api_remote_port}"
 
 
 class Px4Sitl:
