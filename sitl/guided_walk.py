@@ -32,8 +32,10 @@ import numpy as np
 from controllers.autopilot_limits import read_autopilot_limits, with_autopilot_gains
 from controllers.follower import FOLLOW, Follower, FollowerConfig, VehicleKinematics
 from flightstack.local_frame import LocalFrame
+from mission.cue_policy import CueScheduler
 from mission.cues import RouteTracker, turn_by_turn
 from mission.errors import MissionError
+from mission.manager import ManagerConfig
 from mission.osm_map import load_walk_graph
 from mission.routing import Route, RoutePlanner
 from mission.waypoints import route_waypoints
@@ -179,6 +181,9 @@ class GuidedWalk:
         scene = RouteScene(path, camera, seed=cfg.seed, closures_ne_m=closures_ne, obstacles_per_100_m=cfg.obstacles_per_100_m)
         walker = RouteWalker(path, cfg.vip.walking_speed_m_s)
         tracker = RouteTracker(self.route, turn_by_turn(self.route))
+        policy = ManagerConfig(vip=cfg.vip)  # the walk manager's cue policy: priorities and rate limits
+        hazard_cues = CueScheduler(lead_m=policy.turn_lead_m, final_m=policy.turn_final_m, closer_by_m=policy.warning_closer_by_m,
+                                   repeat_s=policy.warning_repeat_s, forget_s=policy.warning_forget_s)
         report = WalkReport(False, self.route.length_m, 0.0, 0.0, 0)
         report.routes_ne_m.append([tuple(p) for p in path])
         report.closures_ne_m = [tuple(c) for c in closures_ne]
@@ -294,9 +299,10 @@ class GuidedWalk:
                         else:
                             walker.side_step(0.0)
                         log.debug("decision at %.1f s: %s", t, "; ".join(decision.reasons))
+                        for said in hazard_cues.hazard_cues(t, decision):  # said again only if it changed or got worse
+                            self._event(t, "warning", said.text)
                         for ob in decision.obstacles:
                             if str(getattr(ob.level, "value", ob.level)) == "danger":
-                                self._event(t, "warning", f"{ob.detection.kind} {ob.distance_m:.1f} m ahead")
                                 if ob.ahead_m > 0.0 and t >= next_danger_wait_s:
                                     # "Stop": the VIP waits while the drone decides where to go, once; then
                                     # walks on with the decision.  A standing VIP keeps seeing the same
