@@ -179,7 +179,10 @@ class GuidedWalkOnVehicle:
     async def _walk(self, vehicle: Vehicle, receiver: FollowTargetReceiver, abort: asyncio.Event) -> None:
         origin = await vehicle.gps_global_origin()
         frame = LocalFrame(origin.latitude_deg, origin.longitude_deg, origin.altitude_m)
-        limits, params, failures = await read_autopilot_limits(vehicle)
+        try:
+            limits, params, failures = await read_autopilot_limits(vehicle)
+        except ValueError as exc:
+            raise GuideError(f"the autopilot's motion limits are unusable: {exc}") from exc
         if failures:
             self.say(f"could not read {', '.join(failures)} from the autopilot: PX4's defaults used for them")
         first = await self._first_fix(vehicle, receiver, abort)

@@ -63,6 +63,8 @@ def run(args: argparse.Namespace) -> int:
         report = asyncio.run(_guide(args, config))
     except GuideError as exc:
         raise UserError(str(exc), 4) from None
+    except FlightstackError as exc:  # the vehicle was left holding or landed (mission.safe_exit said which)
+        raise UserError(f"flight stack: {exc}", 5) from None
     print(f"report: {args.out / 'walk.json'}, map: {args.out / 'walk.png'}")
     return 0 if report.arrived else 1
 
