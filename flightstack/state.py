@@ -150,6 +150,18 @@ class VehicleState:
     ground_down_m: float = math.nan
     ground_source: str = "unknown"
 
+    def not_ready(self, require_armable: bool = False) -> list[str]:
+        """What is missing before the vehicle can fly a plan: PX4's health flags and home itself.
+
+        Why home separately: PX4's ``is_home_position_ok`` flag (in SYS_STATUS)
+        can reach us before the HOME_POSITION message does; a client that read
+        :attr:`home` right after the health wait got NaN (seen in CI on real PX4).
+        """
+        missing = self.health.missing(require_armable)
+        if not self.home.valid and "home position" not in missing:
+            missing.append("home position (HOME_POSITION not received yet)")
+        return missing
+
     def age_s(self, now_s: float | None = None) -> float:
         """Seconds since the local position last arrived (inf if it never did)."""
         now = time.monotonic() if now_s is None else now_s

@@ -161,10 +161,10 @@ class Vehicle:
         return self.link.events()
 
     async def wait_until_healthy(self, timeout_s: float = 30.0, require_armable: bool = True) -> VehicleState:
-        """Until local and global position, home (and pre-arm checks) are ready; else :class:`HealthTimeout`."""
-        state = await self._cache.wait_for(lambda s: not s.health.missing(require_armable), timeout_s)
+        """Until local and global position, home (reported and received) and the pre-arm checks are ready; else :class:`HealthTimeout`."""
+        state = await self._cache.wait_for(lambda s: not s.not_ready(require_armable), timeout_s)
         if state is None:
-            missing = self.state().health.missing(require_armable)
+            missing = self.state().not_ready(require_armable)
             raise HealthTimeout(f"vehicle not ready after {timeout_s:g} s: missing {', '.join(missing)}",
                                 missing, status_texts=self.status_texts()[-5:])
         return state

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from flightstack.state import LandedState, VehicleState
+from flightstack.state import Health, HomePosition, LandedState, VehicleState
 from flightstack.telemetry import TelemetryCache
 
 
@@ -23,6 +23,16 @@ def test_silence_is_the_time_since_anything_was_heard_not_the_last_heartbeat():
     assert abs(state.silence_s(102.0) - 0.6) < 1e-9
     assert abs(state.heartbeat_age_s(102.0) - 2.0) < 1e-9  # PX4 at 0.7x: a HEARTBEAT only every 1.46 s
     assert VehicleState().silence_s(5.0) == float("inf")
+
+
+def test_not_ready_until_home_itself_arrived_not_only_pxs_home_flag():
+    """CI on real PX4: the health flags said home was ok while HOME_POSITION had not arrived, and a
+    client that read home right after the health wait planned a mission at NaN."""
+    healthy = Health(local_position_ok=True, global_position_ok=True, home_position_ok=True, armable=True)
+    assert VehicleState(health=healthy).not_ready(True) == ["home position (HOME_POSITION not received yet)"]
+    home = HomePosition(47.4, 8.5, 489.0, (0.0, 0.0, -0.3))
+    assert VehicleState(health=healthy, home=home).not_ready(True) == []
+    assert VehicleState(home=home).not_ready(False) == ["local position estimate", "global position (GPS fix)", "home position"]
 
 
 async def test_the_take_off_ground_is_taken_while_landed_and_frozen_in_the_air():

@@ -25,6 +25,34 @@ from sitl.px4_sitl import Px4Sitl, default_build_dir
 _instances = itertools.cycle((4, 5, 6, 8))  # 7 and 9 are mock instances of other tests
 
 
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    """Keep each phase's report on the test, so the fixture knows at teardown whether the test failed."""
+    report = yield
+    setattr(item, f"report_{report.when}", report)
+    return report
+
+
+def real_time_factor(station: GroundStation) -> float | None:
+    """PX4's boot clock against our wall clock over what the ground station heard (lockstep: <= 1)."""
+    times = station.messages("SYSTEM_TIME")
+    if len(times) < 2 or times[-1].monotonic_s - times[0].monotonic_s < 2.0:
+        return None
+    boot_s = (float(times[-1].fields["time_boot_ms"]) - float(times[0].fields["time_boot_ms"])) / 1000.0
+    return boot_s / (times[-1].monotonic_s - times[0].monotonic_s)
+
+
+def _explain_failure(px4: Px4Sitl, station: GroundStation | None) -> None:
+    """What CI needs to tell a slow or failsafing PX4 from a bug of ours (printed with the failure)."""
+    print(f"--- PX4 SITL instance {px4.instance}: what it said before the failure ---")
+    if station is not None:
+        rtf = real_time_factor(station)
+        print(f"real-time factor: {rtf:.2f}" if rtf is not None else "real-time factor: unknown")
+        print(f"mode (GCS view): {station.snapshot().mode}")
+        print("STATUSTEXT:", station.status_texts()[-25:])
+    print("console:", *list(px4.output)[-30:], sep="\n  ")
+
+
 def pytest_collection_modifyitems(config, items) -> None:
     here = __file__.rsplit("/", 1)[0]
     for item in items:
@@ -41,7 +69,7 @@ def px4_build():
 
 
 @pytest.fixture
-def px4_factory(px4_build) -> Iterator:
+def px4_factory(px4_build, request) -> Iterator:
     """``px4, gcs = px4_factory(home=None)``: a ready PX4 with a GCS connected; both stopped afterwards."""
     started: list[tuple[Px4Sitl, GroundStation]] = []
 
@@ -54,7 +82,11 @@ def px4_factory(px4_build) -> Iterator:
         return px4, station
 
     yield make
+    call = getattr(request.node, "report_call", None)
+    failed = call is None or call.failed
     for px4, station in started:
+        if failed:
+            _explain_failure(px4, station)
         if station is not None:
             station.close()
         px4.stop()

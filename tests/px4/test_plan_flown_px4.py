@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 
 import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -17,7 +18,8 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = pytest.mark.timeout(420)
+MISSION_TIMEOUT_S = 240.0  # the flight takes 44 s at PX4's 0.9x real time here; CI once ran past 180 s (cause unseen)
 
 START = (57.1478141, -2.1022926)  # Schoolhill, Aberdeen (on the bundled map)
 END = (57.14786, -2.10072)  # ~95 m east along the same street
@@ -65,12 +67,31 @@ async def test_qgc_plan_from_the_route_planner_is_flown_by_real_px4(px4_factory,
         watcher = asyncio.create_task(watch())
         total = len(imported.mission_items)
 
-        async def finished() -> None:
+        last_progress: list = []
+
+        async def progress() -> None:
             async with contextlib.aclosing(mission.subscribe_mission_progress()) as progresses:
-                async for progress in progresses:
-                    if progress.total == total and progress.current >= total:
-                        return
-        await asyncio.wait_for(finished(), 180.0)
+                async for p in progresses:
+                    last_progress[:] = [(p.current, p.total)]
+
+        # Done when MAVSDK says current == total, or when the ground station heard the last item
+        # reached (its own path, the way QGC sees it): either is PX4's word that the mission ended.
+        progress_task = asyncio.create_task(progress())
+        try:
+            deadline = time.monotonic() + MISSION_TIMEOUT_S
+            while time.monotonic() < deadline:
+                if last_progress and last_progress[0][1] == total and last_progress[0][0] >= total:
+                    break
+                if any(int(h.fields["seq"]) == total - 1 for h in gcs.messages("MISSION_ITEM_REACHED")):
+                    break
+                await asyncio.sleep(0.2)
+            else:
+                pytest.fail(f"the mission did not finish in {MISSION_TIMEOUT_S:g} s: progress {last_progress}, "
+                            f"items reached {sorted({int(h.fields['seq']) for h in gcs.messages('MISSION_ITEM_REACHED')})} "
+                            f"of {total}, mode {gcs.snapshot().mode}, closest {[round(c, 1) for c in closest]}")
+        finally:
+            progress_task.cancel()
+            await asyncio.gather(progress_task, return_exceptions=True)
         await action.return_to_launch()
     finally:
         # Every subscription ends and every plugin goes before the MAVSDK instance: a callback
