@@ -200,11 +200,21 @@ class CueScheduler:
                 continue
             key = f"feature:{feature.kind}:{feature.along_m:.1f}"
             name = feature.kind[:1].upper() + feature.kind[1:]
+            # the feature's own words when it has them (mission.route_features: "Steps down in 10 m, 12 steps")
+            spoken = getattr(feature, "text", None)
+            final = getattr(feature, "final_text", None)
             if ahead <= self.final_m:
+                first_seen_here = key + ":lead" not in self._route_said
                 self._route_said.add(key + ":lead")
-                out += self._route_once(time_s, key + ":final", f"{name} ahead.", CuePriority.WARNING)
+                if callable(final) and not first_seen_here:
+                    text = final()  # steps: "Steps down now"; a crossing or kerb was said once, at the lead distance
+                else:
+                    text = spoken(None) if callable(spoken) else f"{name} ahead"
+                if text is not None:
+                    out += self._route_once(time_s, key + ":final", f"{text}.", CuePriority.WARNING)
             elif ahead <= self.lead_m:
-                out += self._route_once(time_s, key + ":lead", f"{name} in {ahead:.0f} m.", CuePriority.WARNING)
+                text = spoken(ahead) if callable(spoken) else f"{name} in {ahead:.0f} m"
+                out += self._route_once(time_s, key + ":lead", f"{text}.", CuePriority.WARNING)
         return out
 
     def _route_once(self, time_s: float, key: str, text: str, priority: CuePriority) -> list[SpokenCue]:

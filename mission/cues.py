@@ -5,6 +5,9 @@ junction is the angle between the last metres of one way and the first
 metres of the next, which for curved OSM ways can differ a lot from the
 node-to-node direction.  A cue is placed wherever the walker must act:
 a turn sharper than a threshold, or a change of street while going straight.
+A cue onto steps says so ("continue straight; steps ahead"); the steps,
+crossings and kerbs themselves are announced by :mod:`mission.route_features`,
+and :class:`RouteTracker` reports the next one with the next cue.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from shapely.geometry import LineString, Point
 from flightstack.local_frame import LocalFrame
 from mission.errors import InvalidCoordinateError
 from mission.geodesy import WGS84, check_lat_lon, signed_turn_deg
+from mission.route_features import DEFAULT_FINAL_M, DEFAULT_LEAD_M, FeatureAnnouncer, RouteFeature, route_features
 from mission.routing import Route, RouteLeg
 
 UNNAMED_WAY = {
@@ -75,13 +79,18 @@ class Cue:
     onto: str
     latitude_deg: float
     longitude_deg: float
+    onto_steps: bool = False
+    """The way the cue leads onto is a flight of steps (``highway=steps``)."""
 
     def text(self, distance_m: float | None = None) -> str:
-        """The spoken cue, e.g. "in 20 m turn left onto King Street"."""
+        """The spoken cue, e.g. "in 20 m turn left onto King Street", "continue straight; steps ahead"."""
         if self.action == "arrive":
             core = "arrive at the destination"
         elif self.action.startswith("head"):
             core = f"{self.action} on {self.onto}"
+        elif self.onto_steps:
+            core = (f"{self.action}; steps ahead" if self.onto == UNNAMED_WAY["steps"]
+                    else f"{self.action} onto {self.onto}; steps ahead")
         else:
             core = f"{self.action} onto {self.onto}"
         if distance_m is None or distance_m < 1.0 or self.action.startswith("head"):
@@ -112,7 +121,7 @@ def turn_by_turn(route: Route, straight_threshold_deg: float = 30.0) -> list[Cue
             same_way = way_label(previous) == way_label(leg)
             if not (abs(turn) <= straight_threshold_deg and (same_way or way_label(leg).startswith("the unnamed"))):
                 cues.append(Cue(along, turn, turn_word(turn, straight_threshold_deg), way_label(leg),
-                                float(leg.latitudes_deg[0]), float(leg.longitudes_deg[0])))
+                                float(leg.latitudes_deg[0]), float(leg.longitudes_deg[0]), onto_steps=leg.highway == "steps"))
         if bearings is not None:
             previous = leg
         along += leg.length_m
@@ -133,6 +142,8 @@ class Progress:
     cross_track_m: distance from the route, positive when right of the direction of travel.
     remaining_m: distance left to the destination along the route.
     next_cue: the next cue ahead (None once past the last one), ``distance_to_next_cue_m`` away.
+    next_feature: the next step, crossing or kerb ahead (:mod:`mission.route_features`; None when
+    there is none), ``distance_to_next_feature_m`` to where it begins (0 once there; inf when none).
     """
 
     along_track_m: float
@@ -140,22 +151,38 @@ class Progress:
     remaining_m: float
     next_cue: Cue | None
     distance_to_next_cue_m: float
+    next_feature: RouteFeature | None = None
+    distance_to_next_feature_m: float = math.inf
 
     def announcement(self) -> str:
         if self.next_cue is None:
             return "You have arrived"
         return self.next_cue.text(self.distance_to_next_cue_m)
 
+    def feature_announcement(self) -> str | None:
+        """The next feature as it would be announced from here ("Steps in 8 m"), None when there is none."""
+        if self.next_feature is None:
+            return None
+        return self.next_feature.text(self.distance_to_next_feature_m)
+
 
 class RouteTracker:
-    """Measures a live position against a route (in a local metric frame about the route's start)."""
+    """Measures a live position against a route (in a local metric frame about the route's start).
 
-    def __init__(self, route: Route, cues: list[Cue] | None = None) -> None:
+    ``features``: the route's steps, crossings and kerbs (default :func:`mission.route_features.route_features`);
+    ``announcer`` says them once each, ``feature_lead_m`` before them (steps again ``feature_final_m``
+    before): ``tracker.announcer.due(tracker.progress(lat, lon).along_track_m)`` at every step.
+    """
+
+    def __init__(self, route: Route, cues: list[Cue] | None = None, features: list[RouteFeature] | None = None, *,
+                 feature_lead_m: float = DEFAULT_LEAD_M, feature_final_m: float = DEFAULT_FINAL_M) -> None:
         lat, lon = route.latitudes_deg, route.longitudes_deg
         if len(lat) < 2:
             raise InvalidCoordinateError("cannot track progress on an empty route")
         self.route = route
         self.cues = cues if cues is not None else turn_by_turn(route)
+        self.features = sorted(features if features is not None else route_features(route), key=lambda f: f.along_m)
+        self.announcer = FeatureAnnouncer(self.features, feature_lead_m, feature_final_m)
         self.frame = LocalFrame(float(lat[0]), float(lon[0]), 0.0)
         enu = self.frame.to_enu(lat, lon)[:, :2]
         self._line = LineString(enu)
@@ -182,4 +209,7 @@ class RouteTracker:
         ahead = [c for c in self.cues if c.along_m > along + 0.5 or (c.action == "arrive" and remaining > 0.5)]
         next_cue = ahead[0] if ahead else None
         to_cue = max(0.0, next_cue.along_m - along) if next_cue is not None else math.inf
-        return Progress(along, cross_track, remaining, next_cue, to_cue)
+        # a feature stays "next" until the VIP is past its start (on the steps: still the steps)
+        next_feature = next((f for f in self.features if f.along_m >= along - FeatureAnnouncer.PASSED_M), None)
+        to_feature = max(0.0, next_feature.along_m - along) if next_feature is not None else math.inf
+        return Progress(along, cross_track, remaining, next_cue, to_cue, next_feature, to_feature)

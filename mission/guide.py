@@ -10,8 +10,11 @@ It is the shell round the manager and its ports:
   ``buddydrone follow`` listens on; in simulation the simulated walker sends
   it too, so simulation takes the real path);
 * cues go to a :class:`mission.cue_sinks.CueFanout` (log, report, speech, the phone);
-* an optional camera (``perception.frame_source``) feeds the paper's local
-  planner; without one the walk is guided by GPS alone (and says so).
+* an optional camera (a :class:`mission.ports.FrameSource`) feeds the paper's
+  local planner at ``perception_rate_hz`` in a worker thread; without one the
+  walk is guided by GPS alone (and says so);
+* the clock (:class:`mission.ports.Clock`) is the wall clock, or the mock's
+  simulated clock in ``buddydrone simulate``, which runs this same class.
 
 One loop at the follower's setpoint rate (50 Hz): read the VIP's fixes and the
 vehicle's telemetry, step the manager (10 Hz), act on its command (take off,
@@ -31,6 +34,7 @@ import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -42,7 +46,8 @@ from flightstack.follow_me_peer import FollowMePeerConfig
 from flightstack.follow_target import FollowTargetReceiver, TargetFix
 from flightstack.local_frame import LocalFrame
 from flightstack.offboard import OffboardSession
-from mission.cue_sinks import CueFanout, StatusTextSink
+from mission.cue_policy import CuePriority, SpokenCue
+from mission.cue_sinks import CueFanout, RecordingSink, StatusTextSink
 from mission.cues import RouteTracker, turn_by_turn
 from mission.errors import MissionError
 from mission.geodesy import distance_m
@@ -59,8 +64,13 @@ from mission.manager import (
     WalkState,
 )
 from mission.osm_map import load_walk_graph
+from mission.ports import Clock, FrameSource, GroundTruth, RouteListener, WallClock
 from mission.routing import Route, RoutePlanner
 from mission.safe_exit import leave_holding
+from mission.walk_replan import ReplanResult, replan_round_closure
+
+if TYPE_CHECKING:
+    from perception.pipeline import PerceptionPipeline, PipelineResult
 
 __all__ = ["GuideConfig", "GuideError", "GuideReport", "GuidedWalkOnVehicle"]
 
@@ -86,11 +96,16 @@ class GuideConfig:
     manager_rate_hz: float = 10.0  # decisions 10 times a second: a walking VIP moves 12 cm between them
     link_lost_exit_s: float = 60.0  # link lost this long: PX4's failsafe has had the vehicle for a minute; we end
     max_duration_s: float = 3600.0  # an hour's walk is the battery's limit of a small quadrotor
+    # the paper's planner at 2 Hz: a walking VIP moves 0.6 m between decisions, well inside the 2.7 m lookahead
+    perception_rate_hz: float = 2.0
+    save_frames: int = 6  # annotated frames kept in out_dir/frames: the first decisions that matter, 5 s apart
     out_dir: Path | None = None  # the report folder (walk.json, walk.png); None: no files
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.save_frames, int) and self.save_frames >= 0):
+            raise GuideError(f"save_frames must be a count >= 0, got {self.save_frames!r}")
         for name in ("vip_start_radius_m", "first_fix_timeout_s", "fence_margin_m", "fence_max_height_m", "px4_fence_extra_m",
-                     "manager_rate_hz", "link_lost_exit_s", "max_duration_s"):
+                     "manager_rate_hz", "link_lost_exit_s", "max_duration_s", "perception_rate_hz"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise GuideError(f"{name} must be positive and finite, got {value}")
@@ -114,20 +129,37 @@ class GuideReport:
     fence: dict = field(default_factory=dict)
     transitions: list[dict] = field(default_factory=list)
     cues: list[dict] = field(default_factory=list)
+    decisions: int = 0
+    headings: dict[str, int] = field(default_factory=dict)
+    ground_truth: dict = field(default_factory=dict)  # simulation only (mission.ports.GroundTruth)
+    cue_latency: dict = field(default_factory=dict)  # camera frame seen -> its warning said (median, p95, max, count)
+    timing: dict = field(default_factory=dict)  # where the time went (see GuidedWalkOnVehicle._timing)
+    offboard: dict = field(default_factory=dict)
     vip_track: list[tuple[float, float]] = field(default_factory=list)
     drone_track: list[tuple[float, float]] = field(default_factory=list)
+    routes: list[list[tuple[float, float]]] = field(default_factory=list)  # the first route, then each re-plan's
+    closures: list[tuple[float, float]] = field(default_factory=list)  # where the way was found shut (lat, lon)
+    band_samples: list[tuple[float, float, float, bool]] = field(default_factory=list)  # (t, d, h', in band) once settled
 
     def to_json(self) -> dict:
         def num(v: float) -> float | None:
             return round(v, 3) if math.isfinite(v) else None
 
+        # measured only where the truth is known (buddydrone simulate): a real walk reports them as null
+        truth = {"vip_collisions": None, "min_clearance_m": None, "vip_in_image_share": None}
+        truth.update(self.ground_truth)
+        truth["cue_latency_s"] = self.cue_latency.get("median_s")  # None without a camera: no warnings to time
+        truth["cue_latency"] = self.cue_latency
         return {
             "arrived": self.arrived, "reroutes": self.reroutes, "walked_m": num(self.walked_m), "duration_s": num(self.duration_s),
             "route_length_m": num(self.route_length_m), "end_state": self.end_state, "end_reason": self.end_reason,
             "in_band_share": num(self.in_band_share), "distance_mean_m": num(self.distance_mean_m),
             "height_mean_m": num(self.height_mean_m), "guidance": self.guidance, "fence": self.fence,
-            # measured only where the truth is known (buddydrone simulate): a real walk has no ground truth
-            "vip_collisions": None, "min_clearance_m": None, "vip_in_image_share": None, "cue_latency_s": None,
+            **truth,
+            "perception": {"decisions": self.decisions, "headings": self.headings},
+            "offboard_stream": self.offboard,
+            "timing": self.timing,
+            "closures": [list(c) for c in self.closures],
             "transitions": self.transitions, "cues": self.cues,
         }
 
@@ -136,14 +168,32 @@ class GuidedWalkOnVehicle:
     """One guided walk on the vehicle at ``vehicle_url``, the VIP's fixes arriving on ``vip_url``."""
 
     def __init__(self, config: GuideConfig, *, vehicle_url: str, vip_url: str, cues: CueFanout,
-                 vip_peer: FollowMePeerConfig | None = None, say: Callable[[str], None] = print) -> None:
+                 vip_peer: FollowMePeerConfig | None = None, say: Callable[[str], None] = print,
+                 clock: Clock | None = None, frames: FrameSource | None = None, pipeline: PerceptionPipeline | None = None,
+                 route_listener: RouteListener | None = None, truth: GroundTruth | None = None,
+                 follower_config: FollowerConfig | None = None) -> None:
+        if (frames is None) != (pipeline is None):
+            raise GuideError("a camera needs a perception pipeline and a pipeline a camera: give both or neither")
         self.config = config
         self.vehicle_url = vehicle_url
         self.vip_url = vip_url
         self.cues = cues
         self.vip_peer = vip_peer or FollowMePeerConfig()
         self.say = say
+        self.clock: Clock = clock or WallClock()
+        self.frames = frames
+        self.pipeline = pipeline
+        self.route_listener = route_listener
+        self.truth = truth
+        self.follower_config = follower_config or FollowerConfig()
         self.report = GuideReport()
+        self.state: WalkState = WalkState.PREFLIGHT  # the manager's state, for whoever watches the walk (the simulated VIP)
+        self.vehicle: Vehicle | None = None  # connected: its telemetry, for whoever watches the walk
+        self._cue_latencies: list[float] = []
+        self._all_routes: list[Route] = []  # the first, then each re-plan's (the map draws them all)
+        self._lateness_s: list[float] = []  # per tick: walk seconds behind the loop's schedule
+        self._step_s: list[float] = []  # per streamed setpoint: the follower's step, wall seconds
+        self._perception_s: dict[str, list[float]] = {}  # per frame: each pipeline stage, wall seconds
         self._session: OffboardSession | None = None
         self._task: asyncio.Task | None = None
         self._refused: str | None = None
@@ -162,6 +212,7 @@ class GuidedWalkOnVehicle:
                 vehicle = await Vehicle.connect(self.vehicle_url, timeout_s=15.0)
             except FlightstackError as exc:
                 raise GuideError(f"cannot connect to the vehicle at {self.vehicle_url}: {exc}") from exc
+            self.vehicle = vehicle
             try:
                 await self._walk(vehicle, receiver, abort)
             except BaseException:
@@ -189,15 +240,26 @@ class GuidedWalkOnVehicle:
         route, planner = self._plan(first)
         self.report.route_length_m = route.length_m
         self._route_planner, self._route, self._first_route = planner, route, route
+        self._install_route(route, [])
         fence = await self._fences(vehicle, frame, route)
-        follower_cfg = with_autopilot_gains(FollowerConfig(), params)
+        follower_cfg = with_autopilot_gains(self.follower_config, params)
         follower = await asyncio.to_thread(Follower, follower_cfg, limits)  # ~1 s of CPU: off the event loop
         target_h = follower.target_height_above_head_m + follower_cfg.vip.height_m
         manager = WalkManager(ManagerConfig(vip=follower_cfg.vip, takeoff_height_m=target_h))
-        self.report.guidance = "gps"
+        self.report.guidance = "camera" if self.frames is not None else "gps"
+        seeing = ("the camera's local planner warns of obstacles" if self.frames is not None
+                  else "no camera: guiding by GPS alone (no obstacle warnings)")
         self.say(f"route {route.length_m:.0f} m, {len(turn_by_turn(route))} cues; following at {follower.target_distance_m:.1f} m, "
-                 f"{target_h:.1f} m high; no camera: guiding by GPS alone (no obstacle warnings)")
+                 f"{target_h:.1f} m high; {seeing}")
         await self._loop(vehicle, receiver, frame, fence, follower, manager, abort)
+
+    def _install_route(self, route: Route, lead_in: list[tuple[float, float]]) -> None:
+        """The route the VIP walks from now on: kept for the report and told to the route listener."""
+        points = list(zip(route.latitudes_deg, route.longitudes_deg, strict=True))
+        self.report.routes.append([(float(a), float(b)) for a, b in points])
+        self._all_routes.append(route)
+        if self.route_listener is not None:
+            self.route_listener.route_installed(points, lead_in)
 
     # --- pre-flight -------------------------------------------------------------------------------
     async def _first_fix(self, vehicle: Vehicle, receiver: FollowTargetReceiver, abort: asyncio.Event) -> TargetFix:
@@ -249,23 +311,25 @@ class GuidedWalkOnVehicle:
     # --- the loop -----------------------------------------------------------------------------------
     async def _loop(self, vehicle: Vehicle, receiver: FollowTargetReceiver, frame: LocalFrame, fence: Geofence,
                     follower: Follower, manager: WalkManager, abort: asyncio.Event) -> None:
-        cfg = self.config
+        cfg, clock = self.config, self.clock
         period = 1.0 / follower.config.setpoint_rate_hz
         decide_every = max(1, round(follower.config.setpoint_rate_hz / cfg.manager_rate_hz))
         band = derive_band(follower.config.camera, follower.config.vip, follower.config.band)
+        self._frame = frame
         tracker = RouteTracker(self._route)
-        t0 = time.monotonic()
+        t_start = clock.now()
         tick, route_id, replan_failed = 0, 0, None
         last_fix: VipFix | None = None
         last_latlon: tuple[float, float] | None = None
         link_lost_since: float | None = None
-        in_band: list[bool] = []
-        distances: list[float] = []
-        heights: list[float] = []
         settled_at: float | None = None
         out: ManagerOutputs | None = None
+        perceiving: asyncio.Task | None = None
+        decision = None
+        next_frame_s = t_start
         while True:
-            t = time.monotonic() - t0
+            t = clock.now()
+            self._lateness_s.append(t - (t_start + tick * period))  # > 0: the loop runs behind its 50 Hz schedule
             state = vehicle.state()
             receiver.peer.armed = state.armed
             ground_down = state.ground_down_m if math.isfinite(state.ground_down_m) else 0.0
@@ -274,7 +338,7 @@ class GuidedWalkOnVehicle:
                     continue
                 n, e, _ = frame.to_ned(fx.latitude_deg, fx.longitude_deg)
                 ned = (float(n), float(e), ground_down)
-                t_fix = fx.received_monotonic_s - t0
+                t_fix = min(t, clock.at_monotonic(fx.received_monotonic_s))
                 vel = None if fx.velocity_ned_m_s is None else np.array([fx.velocity_ned_m_s[0], fx.velocity_ned_m_s[1], 0.0])
                 follower.observe_vip(t_fix, np.array(ned), vel, None)
                 if last_latlon is not None:
@@ -282,13 +346,27 @@ class GuidedWalkOnVehicle:
                     self.report.walked_m += step if step < 10.0 else 0.0  # a GNSS jump is not a walk
                 last_fix, last_latlon = VipFix(t_fix, ned), (fx.latitude_deg, fx.longitude_deg)
                 self.report.vip_track.append(last_latlon)
+            if perceiving is not None and perceiving.done():
+                decision = self._perceived(perceiving)
+                perceiving = None
+            if (self.frames is not None and perceiving is None and t >= next_frame_s
+                    and manager.state in (WalkState.GUIDE, WalkState.REROUTE)):
+                next_frame_s = t + 1.0 / cfg.perception_rate_hz
+                # render or decode, then perceive, in a worker thread: the stream keeps its 50 Hz meanwhile
+                perceiving = asyncio.ensure_future(asyncio.to_thread(self._perceive, t))
             if tick % decide_every == 0:
                 progress = tracker.progress(*last_latlon) if last_latlon is not None else None
                 snapshot = VehicleSnapshot.from_state(state, offboard_active=self._session is not None and self._session.active,
                                                       refused=self._refused)
-                out = manager.step(ManagerInputs(t, snapshot, last_fix, None, progress, route_id, (), replan_failed, abort.is_set()))
+                out = manager.step(ManagerInputs(t, snapshot, last_fix, decision, progress, route_id, tracker.features, replan_failed,
+                                                 abort.is_set()))
+                self.state = out.state
                 for cue in out.cues:
                     self.cues.say(cue)
+                    if decision is not None and cue.priority in (CuePriority.WARNING, CuePriority.CRITICAL) \
+                            and not cue.key.startswith(("route:", "feature:")):
+                        self._cue_latencies.append(cue.time_s - decision.time_s)  # frame seen -> cue said
+                decision = None  # each decision is used once
                 for tr in out.transitions:
                     self.report.transitions.append({"time_s": round(tr.time_s, 2), "from": tr.from_state.value, "to": tr.to_state.value,
                                                     "reason": tr.reason})
@@ -308,44 +386,102 @@ class GuidedWalkOnVehicle:
                         break
                 else:
                     link_lost_since = None
-                if t > cfg.max_duration_s:
+                if t - t_start > cfg.max_duration_s:
                     abort.set()
             if out is not None and out.command.kind in (CommandKind.FOLLOW, CommandKind.HOLD, CommandKind.CLIMB):
-                await self._stream(vehicle, follower, t, t0)
+                await self._stream(vehicle, follower, t)
             if self._session is not None and self._session.active and follower.state not in (STOP, VIP_LOST):
                 est = follower.estimator.estimate(t)
                 pos = np.array(state.position_ned_m, float)
                 if est is not None and np.all(np.isfinite(pos)):
                     d = float(np.hypot(*(pos[:2] - est.position_ned_m[:2])))
-                    h = float(state.height_m)
-                    if settled_at is not None and t >= settled_at and math.isfinite(h):
-                        in_band.append(band.contains(d, h - follower.config.vip.height_m))
-                        distances.append(d)
-                        heights.append(h)
+                    h_prime = float(state.height_m) - follower.config.vip.height_m
+                    if settled_at is not None and t >= settled_at and math.isfinite(h_prime) and tick % 5 == 0:
+                        self.report.band_samples.append((t, d, h_prime, band.contains(d, h_prime)))
             if tick % 25 == 0 and math.isfinite(state.global_position.latitude_deg):
                 self.report.drone_track.append((state.global_position.latitude_deg, state.global_position.longitude_deg))
             tick += 1
-            await asyncio.sleep(max(0.0, t0 + tick * period - time.monotonic()))
+            await clock.sleep_until(t_start + tick * period)
+        if perceiving is not None:
+            perceiving.cancel()
+            await asyncio.gather(perceiving, return_exceptions=True)
         await self._cancel_task()
-        self._finish(manager, out, in_band, distances, heights, time.monotonic() - t0)
+        self._finish(manager, clock.now() - t_start)
+
+    # --- the camera --------------------------------------------------------------------------------
+    def _perceive(self, t: float) -> PipelineResult | None:
+        """One frame through the local planner (a worker thread); None: the camera had no frame."""
+        assert self.frames is not None and self.pipeline is not None
+        started = time.perf_counter()
+        image = self.frames.capture(t)
+        self._perception_s.setdefault("capture", []).append(time.perf_counter() - started)  # a render in simulation
+        return None if image is None else self.pipeline.process(image)
+
+    def _perceived(self, task: asyncio.Task):
+        """The finished frame's decision (None if it failed: the walk goes on by GPS, and says so once)."""
+        try:
+            result = task.result()
+        except Exception as exc:  # a camera or model failure must not end the walk: the drone still guides by GPS
+            if not getattr(self, "_perception_failed", False):
+                self._perception_failed = True
+                self.say(f"perception failed ({type(exc).__name__}: {exc}): guiding by GPS until it works again")
+            log.debug("perception failed", exc_info=True)
+            return None
+        if result is None:
+            return None
+        decision = result.decision
+        for stage, seconds in result.timings_s.items():
+            self._perception_s.setdefault(stage, []).append(seconds)
+        r = self.report
+        r.decisions += 1
+        name = decision.heading.name if decision.heading is not None else "none"
+        r.headings[name] = r.headings.get(name, 0) + 1
+        self._keep_frame(result)
+        return decision
+
+    def _keep_frame(self, result: PipelineResult) -> None:
+        """Annotated frames of the decisions that matter (a warning, a turn off straight, a re-route), 5 s apart."""
+        cfg, decision = self.config, result.decision
+        saved = getattr(self, "_frames_saved", [])
+        self._frames_saved = saved
+        if cfg.out_dir is None or len(saved) >= cfg.save_frames or not decision.vip_visible:
+            return
+        notable = decision.reroute or (decision.heading is not None and decision.heading.name != "straight") or any(
+            str(getattr(o.level, "value", o.level)) == "danger" for o in decision.obstacles)
+        t = result.observation.time_s
+        if not notable or (saved and t - saved[-1] < 5.0):
+            return
+        import cv2
+
+        from perception.annotate import annotate
+
+        frames_dir = cfg.out_dir / "frames"
+        frames_dir.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(frames_dir / f"frame_{len(saved):02d}_{t:06.1f}s.png"), annotate(result.observation, decision))
+        saved.append(t)
 
     def _replan(self, out: ManagerOutputs, route_id: int, tracker: RouteTracker) -> tuple[int, str | None, RouteTracker]:
-        """Close the way near the VIP and plan on to the destination from where they stand."""
+        """Close the way ahead of the VIP and plan on to the destination (see :mod:`mission.walk_replan`)."""
         request = out.replan
         assert request is not None
         if not self.report.vip_track:
             return route_id, "no VIP position to plan from", tracker
         lat, lon = self.report.vip_track[-1]
-        planner = self._route_planner
         try:
-            planner.block_near(lat, lon, 4.0)
-            route = planner.route((lat, lon), self.config.destination)
+            result: ReplanResult = replan_round_closure(self._route_planner, self._route, (lat, lon), request.along_track_m,
+                                                        self.config.destination)
         except MissionError as exc:
             return route_id, str(exc), tracker
-        self._route = route
+        self._route = result.route
         self.report.reroutes += 1
-        self.say(f"re-planned ({request.reason}): a new route of {route.length_m:.0f} m")
-        return route_id + 1, None, RouteTracker(route)
+        self.report.closures.append(result.closure_latlon)
+        self._install_route(result.route, result.lead_in_latlon)
+        back = f"back {result.lead_in_m:.0f} m to the last corner, then " if result.lead_in_m > 1.0 else ""
+        self.say(f"re-planned ({request.reason}): {result.blocked_edges} edges closed; {back}a new route of {result.route.length_m:.0f} m")
+        if result.lead_in_m > 1.0:
+            self.cues.say(SpokenCue(f"Turn around. Walk back {result.lead_in_m:.0f} metres to the corner.", CuePriority.TURN,
+                                    f"reroute:{route_id + 1}:turn-around", self.clock.now()))
+        return route_id + 1, None, RouteTracker(result.route)
 
     # --- acting on the manager's command ----------------------------------------------------------
     async def _act(self, command: VehicleCommand, vehicle: Vehicle, follower: Follower, fence: Geofence, t: float) -> None:
@@ -389,7 +525,8 @@ class GuidedWalkOnVehicle:
             self._refused = f"take-off refused: {exc}"
 
     async def _open_session(self, vehicle: Vehicle, fence: Geofence) -> None:
-        session = vehicle.offboard(fence=fence)
+        # 50 Hz of the walk's time: a mock K times faster than real time is streamed K times as often
+        session = vehicle.offboard(fence=fence, rate_hz=min(200.0, 50.0 * self.clock.speedup))
         try:
             await session.__aenter__()
         except FlightstackError as exc:
@@ -407,21 +544,28 @@ class GuidedWalkOnVehicle:
     async def _end_session(self, why: str) -> None:
         session, self._session = self._session, None
         if session is not None:
+            stats = session.stats()
+            self.report.offboard = {"rate_hz": round(stats.rate_hz, 1) if math.isfinite(stats.rate_hz) else None,
+                                    "interval_p99_ms": round(stats.interval_p99_ms, 1) if math.isfinite(stats.interval_p99_ms) else None,
+                                    "clock_speedup": round(self.clock.speedup, 2)}
             try:
                 await session.__aexit__(None, None, None)  # Hold while still streaming, then stop: no gap for the failsafe
             except FlightstackError as exc:
                 log.error("leaving offboard (%s) failed: %s", why, exc)
 
-    async def _stream(self, vehicle: Vehicle, follower: Follower, t: float, t0: float) -> None:
+    async def _stream(self, vehicle: Vehicle, follower: Follower, t: float) -> None:
         session = self._session
         if session is None or not session.active:
             return
         s = vehicle.state()
-        t_pos = s.position_stamp_s - t0 if math.isfinite(s.position_stamp_s) else t  # stamped when the position arrived
+        # the position's own time on the walk's clock: stamped when it arrived
+        t_pos = min(t, self.clock.at_monotonic(s.position_stamp_s)) if math.isfinite(s.position_stamp_s) else t
         kin = VehicleKinematics(t_pos, np.array(s.position_ned_m, float), np.array(s.velocity_ned_m_s, float), float(s.yaw_rad))
         if not (np.all(np.isfinite(kin.position_ned_m)) and math.isfinite(kin.yaw_rad)):
             return  # no fresh estimate: the session keeps streaming its last (checked) setpoint
+        started = time.perf_counter()
         sp = follower.step(t, kin)
+        self._step_s.append(time.perf_counter() - started)
         try:
             await session.set(position_ned_m=tuple(sp.position_ned_m), velocity_ned_m_s=tuple(sp.velocity_ned_m_s),
                               acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2), yaw_rad=follower.yaw_setpoint_without_rate(sp))
@@ -429,19 +573,40 @@ class GuidedWalkOnVehicle:
             log.warning("setpoint refused: %s", exc)
 
     # --- the report ---------------------------------------------------------------------------------
-    def _finish(self, manager: WalkManager, out: ManagerOutputs | None, in_band: list[bool], distances: list[float],
-                heights: list[float], duration_s: float) -> None:
+    def _finish(self, manager: WalkManager, duration_s: float) -> None:
         r = self.report
         r.duration_s = duration_s
         r.end_state = manager.state.value
         r.end_reason = manager.history[-1].reason if manager.history else ""
         r.arrived = any(h.to_state == WalkState.ARRIVE for h in manager.history)
-        r.in_band_share = float(np.mean(in_band)) if in_band else math.nan
-        r.distance_mean_m = float(np.mean(distances)) if distances else math.nan
-        r.height_mean_m = float(np.mean(heights)) if heights else math.nan
-        recording = next((s for s in self.cues.sinks if hasattr(s, "to_json")), None)
+        samples = np.array([row[1:] for row in r.band_samples], float).reshape(-1, 3)
+        r.in_band_share = float(samples[:, 2].mean()) if len(samples) else math.nan
+        r.distance_mean_m = float(samples[:, 0].mean()) if len(samples) else math.nan
+        r.height_mean_m = float(samples[:, 1].mean()) + self.follower_config.vip.height_m if len(samples) else math.nan
+        recording = next((s for s in self.cues.sinks if isinstance(s, RecordingSink)), None)
         r.cues = recording.to_json() if recording is not None else []
+        lat = np.array(self._cue_latencies, float)
+        r.cue_latency = ({"median_s": round(float(np.median(lat)), 3), "p95_s": round(float(np.percentile(lat, 95)), 3),
+                          "max_s": round(float(lat.max()), 3), "warnings": int(lat.size)} if lat.size else {})
+        r.timing = self._timing()
+        if self.truth is not None:
+            r.ground_truth = dict(self.truth.figures())
         self.say(f"walk ended in {r.end_state} after {duration_s:.0f} s: {r.end_reason}")
+
+    def _timing(self) -> dict:
+        """Where the walk's time went: the loop's lateness (walk time), the follower's step and perception (wall)."""
+        def ms(values: list[float]) -> dict:
+            a = np.asarray(values, float) * 1000.0
+            return {"median_ms": round(float(np.median(a)), 2), "p99_ms": round(float(np.percentile(a, 99)), 2), "n": int(a.size)} if a.size else {}
+
+        late = np.asarray(self._lateness_s, float) * 1000.0
+        return {
+            "clock_speedup": self.clock.speedup,
+            "loop_lateness": {"p50_ms": round(float(np.median(late)), 2), "p99_ms": round(float(np.percentile(late, 99)), 2),
+                              "max_ms": round(float(late.max()), 2)} if late.size else {},
+            "follower_step": ms(self._step_s),
+            "perception": {stage: ms(v) for stage, v in self._perception_s.items()},
+        }
 
     def _write_outputs(self) -> None:
         out_dir = self.config.out_dir
@@ -455,7 +620,8 @@ class GuidedWalkOnVehicle:
         tracks = {"VIP (FOLLOW_TARGET fixes)": tuple(zip(*r.vip_track)) if r.vip_track else ((), ()),
                   "drone": tuple(zip(*r.drone_track)) if r.drone_track else ((), ())}
         original = self._first_route if r.reroutes else None
-        plot_route(out_dir / "walk.png", self._route_planner.network, self._route, original_route=original,
-                   cues=turn_by_turn(self._route), title=f"guided walk: {r.end_state}, {r.walked_m:.0f} m walked",
-                   tracks=tracks, view_margin_m=40.0)
+        between = {f"re-planned route {i}": route for i, route in enumerate(self._all_routes[1:-1], start=1)}
+        plot_route(out_dir / "walk.png", self._route_planner.network, self._route, original_route=original, routes=between or None,
+                   closures=r.closures or None, cues=turn_by_turn(self._route),
+                   title=f"guided walk: {r.end_state}, {r.walked_m:.0f} m walked", tracks=tracks, view_margin_m=40.0)
 

@@ -8,8 +8,10 @@ query that is fast.  This module computes them once per map.
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import networkx as nx
@@ -21,9 +23,24 @@ from shapely.geometry import Point
 from flightstack.local_frame import LocalFrame
 from mission.errors import InvalidCoordinateError, MapLoadError
 from mission.geodesy import WGS84, check_lat_lon
-from mission.osm_map import tag_values
+from mission.osm_map import TAGGED_NODES_ATTR, is_feature_node, node_tags, tag_values
 
-KEPT_TAGS = ("highway", "name", "ref", "sidewalk", "sidewalk:both", "sidewalk:left", "sidewalk:right", "footway", "crossing", "service")
+KEPT_TAGS = (
+    "highway", "name", "ref", "sidewalk", "sidewalk:both", "sidewalk:left", "sidewalk:right", "footway", "crossing", "service",
+    # route features (mission.route_features); ``reversed``: the edge runs against the OSM way (incline, handrail sides)
+    "incline", "step_count", "handrail", "handrail:left", "handrail:right", "handrail:center", "ramp",
+    "crossing_ref", "crossing:island", "crossing:signals", "crossing:markings", "tactile_paving", "kerb", "reversed",
+)
+
+
+@dataclass(frozen=True)
+class TaggedNode:
+    """An OSM node on an edge that carries feature tags (a crossing, a kerb): where it is and its tags."""
+
+    osm_id: int
+    latitude_deg: float
+    longitude_deg: float
+    tags: Mapping[str, str] = field(default_factory=dict, hash=False)
 
 
 @dataclass(frozen=True)
@@ -77,6 +94,7 @@ class WalkNetwork:
         self.edge_lat: list[np.ndarray] = shapes_lat
         self.edge_lon: list[np.ndarray] = shapes_lon
         self.n_nodes = len(self.node_ids)
+        self._collect_tagged_nodes()
         self.n_edges = len(tails)
         self._name_cache: dict[int, str | None] = {}
         self._compute_bearings()
@@ -87,6 +105,24 @@ class WalkNetwork:
         self._build_spatial_index()
 
     # -- construction helpers ------------------------------------------------
+    def _collect_tagged_nodes(self) -> None:
+        """edge_tagged_nodes[e]: the feature nodes on edge e, tail to head (its end nodes and those merged into it)."""
+        graph = self.graph
+        self.node_tagged: dict[int, TaggedNode] = {}
+        for n, data in graph.nodes(data=True):
+            tags = node_tags(data)
+            if is_feature_node(tags):
+                self.node_tagged[n] = TaggedNode(int(n), float(data["y"]), float(data["x"]), tags)
+        self.edge_tagged_nodes: list[tuple[TaggedNode, ...]] = []
+        for u, v, data in graph.edges(data=True):
+            found: list[TaggedNode] = []
+            if u in self.node_tagged:
+                found.append(self.node_tagged[u])
+            found += _merged_tagged_nodes(data.get(TAGGED_NODES_ATTR))
+            if v in self.node_tagged and v != u:
+                found.append(self.node_tagged[v])
+            self.edge_tagged_nodes.append(tuple(found))
+
     def _compute_bearings(self) -> None:
         """Geodesic azimuth at the start and at the end of every edge shape, degrees (one vectorised Geod call)."""
         counts = np.array([len(lat) for lat in self.edge_lat], dtype=np.int64)
@@ -209,3 +245,14 @@ class WalkNetwork:
         if to_fraction >= 1.0:
             lat[-1], lon[-1] = self.edge_lat[edge][-1], self.edge_lon[edge][-1]
         return lat, lon
+
+
+def _merged_tagged_nodes(value: Any) -> list[TaggedNode]:
+    """The ``tagged_nodes`` edge attribute (JSON text, see :data:`mission.osm_map.TAGGED_NODES_ATTR`) as nodes; [] if absent or unreadable."""
+    if value is None:
+        return []
+    try:
+        rows = json.loads(value) if isinstance(value, str) else value
+        return [TaggedNode(int(n), float(lat), float(lon), {str(k): str(v) for k, v in dict(tags).items()}) for n, lat, lon, tags in rows]
+    except (TypeError, ValueError, KeyError):
+        return []

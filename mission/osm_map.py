@@ -7,6 +7,11 @@ only the ways that pass osmnx's own "walk" network filter (the same rule its
 downloaders send to Overpass), and only then simplify.  Edges are
 bidirectional: a pedestrian may walk a one-way street both ways.
 
+Tagged nodes (crossings, kerbs) survive the simplification: osmnx keeps the
+node tags in :data:`EXTRA_NODE_TAGS`, and a node that the simplification
+merges into an edge is recorded on that edge (``tagged_nodes``, JSON), so a
+route along the edge still meets it (:mod:`mission.route_features`).
+
 The result is cached as GraphML (keyed by the file's SHA-256), so the second
 load of a map skips the XML parse and the simplification.
 """
@@ -15,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import logging
 import os
 import re
@@ -42,13 +48,27 @@ OSM_ATTRIBUTION = "© OpenStreetMap contributors"
 OSM_LICENCE = "ODbL 1.0, https://www.openstreetmap.org/copyright"
 
 # Bump when the filter or the simplification changes, so old caches are not reused.
-_GRAPH_FORMAT_VERSION = "walk-1"
+_GRAPH_FORMAT_VERSION = "walk-2"  # walk-2: node tags and the edges' tagged_nodes
 
 EXTRA_WAY_TAGS: tuple[str, ...] = (
     "foot", "sidewalk", "sidewalk:both", "sidewalk:left", "sidewalk:right",
     "footway", "crossing", "surface", "incline", "lit",
+    # route features (mission.route_features): steps and crossing ways
+    "step_count", "handrail", "handrail:left", "handrail:right", "handrail:center", "ramp",
+    "crossing_ref", "crossing:island", "crossing:signals", "crossing:markings", "tactile_paving", "kerb",
 )
-"""OSM way tags we keep beside osmnx's defaults: the walk filter and the walkability cost read them."""
+"""OSM way tags we keep beside osmnx's defaults: the walk filter, the walkability cost and the route features read them."""
+
+EXTRA_NODE_TAGS: tuple[str, ...] = (
+    "crossing", "crossing_ref", "crossing:island", "crossing:signals", "crossing:markings",
+    "kerb", "kerb:height", "barrier", "tactile_paving",
+    "traffic_signals:sound", "traffic_signals:vibration", "button_operated",
+)
+"""OSM node tags we keep beside osmnx's defaults (``highway`` among them): crossings and kerbs."""
+
+TAGGED_NODES_ATTR = "tagged_nodes"
+"""Edge attribute: JSON list of ``[osm_id, lat_deg, lon_deg, {tag: value}]`` for the feature nodes
+the simplification merged into the edge, in the edge's direction (its end nodes keep their own tags)."""
 
 # osmnx 2.x "walk" filter (osmnx._overpass._get_network_filter), as (tag, regex) pairs
 # that must NOT match; a way also needs a highway tag.  Overpass `!~` is an
@@ -103,15 +123,51 @@ def default_cache_dir() -> Path:
     return Path(base) / "buddydrone" / "maps"
 
 
+def is_feature_node(tags: Mapping[str, Any]) -> bool:
+    """True for an OSM node a walker must be told about: a crossing (``highway=crossing``, ``crossing=*``) or a kerb."""
+    highways = tag_values(tags.get("highway"))
+    return ("crossing" in highways or bool(tag_values(tags.get("crossing"))) or bool(tag_values(tags.get("kerb")))
+            or "kerb" in tag_values(tags.get("barrier")))
+
+
+def node_tags(data: Mapping[str, Any]) -> dict[str, str]:
+    """The OSM tags of a graph node's attributes (``highway`` and :data:`EXTRA_NODE_TAGS`), as strings."""
+    out: dict[str, str] = {}
+    for key in ("highway", *EXTRA_NODE_TAGS):
+        value = data.get(key)
+        if value is None or (isinstance(value, float) and value != value):  # NaN: a GeoDataFrame's missing value
+            continue
+        out[key] = str(value)
+    return out
+
+
 @contextlib.contextmanager
-def _extra_way_tags() -> Iterator[None]:
-    """Temporarily widen osmnx's kept way tags (a module-level setting) and restore it afterwards."""
-    saved = list(ox.settings.useful_tags_way)
-    ox.settings.useful_tags_way = list(dict.fromkeys(saved + list(EXTRA_WAY_TAGS)))
+def _extra_tags() -> Iterator[None]:
+    """Temporarily widen osmnx's kept way and node tags (module-level settings) and restore them afterwards."""
+    saved_way, saved_node = list(ox.settings.useful_tags_way), list(ox.settings.useful_tags_node)
+    ox.settings.useful_tags_way = list(dict.fromkeys(saved_way + list(EXTRA_WAY_TAGS)))
+    ox.settings.useful_tags_node = list(dict.fromkeys(saved_node + list(EXTRA_NODE_TAGS)))
     try:
         yield
     finally:
-        ox.settings.useful_tags_way = saved
+        ox.settings.useful_tags_way = saved_way
+        ox.settings.useful_tags_node = saved_node
+
+
+def _record_merged_feature_nodes(raw: nx.MultiDiGraph, graph: nx.MultiDiGraph) -> None:
+    """Put the feature nodes that the simplification merged into an edge on that edge (``tagged_nodes``), in order."""
+    for _, _, data in graph.edges(data=True):
+        merged = data.pop("merged_edges", None)
+        if not merged:
+            continue
+        interior = [v for _, v in merged[:-1]]  # the path's nodes between its two ends
+        found = []
+        for n in interior:
+            tags = node_tags(raw.nodes[n])
+            if is_feature_node(tags):
+                found.append([int(n), float(raw.nodes[n]["y"]), float(raw.nodes[n]["x"]), tags])
+        if found:
+            data[TAGGED_NODES_ATTR] = json.dumps(found, separators=(",", ":"))
 
 
 def _finish_walk_graph(raw: nx.MultiDiGraph, origin: str) -> nx.MultiDiGraph:
@@ -121,9 +177,11 @@ def _finish_walk_graph(raw: nx.MultiDiGraph, origin: str) -> nx.MultiDiGraph:
     raw.remove_nodes_from([n for n in list(raw.nodes) if raw.degree(n) == 0])
     if raw.number_of_edges() == 0:
         raise MapLoadError(f"{origin}: the map has no walkable ways (no highway=* way that pedestrians may use)")
-    graph = ox.truncate.largest_component(raw, strongly=False)
-    # Keep a node wherever the street name or type changes, so each edge has one name for cues.
-    graph = ox.simplify_graph(graph, edge_attrs_differ=["name", "highway"])
+    component = ox.truncate.largest_component(raw, strongly=False)
+    # Keep a node wherever the street name or type changes, so each edge has one name for cues, and
+    # where a footway becomes a crossing (footway=sidewalk|crossing), so a crossing way starts where it starts.
+    graph = ox.simplify_graph(component, edge_attrs_differ=["name", "highway", "footway"], track_merged=True)
+    _record_merged_feature_nodes(component, graph)
     graph.graph["source"] = origin
     graph.graph["attribution"] = OSM_ATTRIBUTION
     return graph
@@ -192,7 +250,7 @@ def load_walk_graph(
             log.info("loaded walking graph from cache %s", cache_path)
             return cached
     try:
-        with _extra_way_tags():
+        with _extra_tags():
             raw = ox.graph_from_xml(path, bidirectional=True, simplify=False, retain_all=True)
     except MapLoadError:
         raise
@@ -260,7 +318,7 @@ def download_walk_graph(
     saved_cache_folder = ox.settings.cache_folder
     ox.settings.cache_folder = str(root / "http")
     try:
-        with _extra_way_tags():
+        with _extra_tags():
             if bbox is not None:
                 raw = ox.graph_from_bbox((west, south, east, north), network_type="walk", simplify=False, retain_all=True)
             elif address is not None:

@@ -14,15 +14,16 @@ ends part-way along it.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import networkx as nx
 import numpy as np
 
 from mission.errors import InvalidCoordinateError, NoRouteError, PointOffMapError
 from mission.geodesy import check_lat_lon, signed_turn_deg
-from mission.network import SnappedPoint, WalkNetwork
+from mission.network import SnappedPoint, TaggedNode, WalkNetwork
 from mission.search import CsrSearchGraph, SearchResult
 from mission.walkability import CostModel, is_major_road, turn_penalty_m, way_factor
 from perception.vip_model import VipModel
@@ -35,7 +36,12 @@ DEFAULT_WALKING_SPEED_M_S = VipModel().walking_speed_m_s
 
 @dataclass(frozen=True)
 class RouteLeg:
-    """One edge of a route (or the part of it that is walked), tail to head in walking order."""
+    """One edge of a route (or the part of it that is walked), tail to head in walking order.
+
+    ``tags``: the edge's OSM tags (:data:`mission.network.KEPT_TAGS`); ``tagged_nodes``:
+    the crossing and kerb nodes on the whole edge, tail to head (the walked part may be
+    shorter: :func:`mission.route_features.route_features` keeps those on it).
+    """
 
     edge: int
     from_node: int
@@ -46,6 +52,8 @@ class RouteLeg:
     longitudes_deg: np.ndarray
     length_m: float
     cost: float
+    tags: Mapping[str, Any] = field(default_factory=dict)
+    tagged_nodes: tuple[TaggedNode, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -424,6 +432,8 @@ class RoutePlanner:
             longitudes_deg=lon,
             length_m=float(net.edge_length_m[e] * span),
             cost=float(piece.cost),
+            tags=net.edge_tags[e],
+            tagged_nodes=net.edge_tagged_nodes[e],
         )
 
     def _make_route(self, legs: list[RouteLeg], cost: float, algorithm: str, start: SnappedPoint | None, end: SnappedPoint | None) -> Route:

@@ -30,6 +30,7 @@ CONFIGS: dict[str, list[str]] = {
     "perception": ["perception.vip_model:VipModel", "perception.local_planner:PlannerConfig", "perception.pipeline:PipelineConfig"],
     "flightstack": ["flightstack.setpoints:Geofence", "flightstack.offboard:OffboardConfig", "flightstack.follow_me_peer:FollowMePeerConfig"],
     "mission": ["mission.manager:ManagerConfig", "mission.guide:GuideConfig"],
+    "sitl": ["sitl.guided_walk:GuidedWalkConfig", "sitl.route_walker:WalkerImperfection", "sitl.route_scene:ObstacleMix"],
     "controllers": ["controllers.geometry:BandConfig", "controllers.follower:FollowerConfig", "controllers.follower:SparseFixTuning",
                     "controllers.vip_estimator:VipEstimatorConfig", "controllers.mpc:MpcConfig",
                     "controllers.drag_compensation:DragCompensationConfig"],

@@ -21,45 +21,61 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from mission.cli.plan import parse_lat_lon as _lat_lon
     from perception.vip_model import VipModel
     from sitl.guided_walk import DEFAULT_DESTINATION, DEFAULT_START
+    from sitl.scenarios import SCENARIO_NAMES
 
     parser.add_argument("--from", dest="start", type=_lat_lon, default=DEFAULT_START, metavar="LAT,LON",
                         help=f"where the VIP starts (default {DEFAULT_START[0]},{DEFAULT_START[1]}, Aberdeen)")
     parser.add_argument("--to", dest="destination", type=_lat_lon, default=DEFAULT_DESTINATION, metavar="LAT,LON",
                         help="destination (default: ~420 m away on the embedded map)")
+    parser.add_argument("--scenario", default="default", choices=SCENARIO_NAMES,
+                        help="the world and the person: footpath (clear), parked-cars, crowded, road-closure (a closure on the "
+                             "default route: re-plan), random (a seeded mix); all but default walk imperfectly (default: %(default)s)")
     parser.add_argument("--block", type=_lat_lon, action="append", default=[], metavar="LAT,LON",
                         help="a closure on the way (barriers the camera sees; the drone re-plans); repeatable")
     parser.add_argument("--speedup", type=float, default=2.0,
-                        help="simulated time runs K times faster (default 2; above ~4 the 2-core CPU starts to lag the control loop)")
+                        help="the mock's simulated time runs K times faster (default 2; walk.json's timing.loop_lateness says whether the loop kept up)")
     parser.add_argument("--walking-speed", type=float, default=VipModel().walking_speed_m_s,
                         help="the VIP's walking speed, m/s: the simulated walker, the band's look-ahead and the planner's danger zone (default %(default)g)")
     parser.add_argument("--seed", type=int, default=0, help="seed for obstacles, noise and wind")
     parser.add_argument("--instance", type=int, default=0, help="mock autopilot instance (ports 14540+N)")
+    parser.add_argument("--connect", default=None, metavar="URL",
+                        help="fly an autopilot that is already running (real PX4 SITL: ../shared/px4-sitl/run-px4-sitl, "
+                             "udpin://0.0.0.0:14540) instead of the in-process mock; real time")
     parser.add_argument("--out", type=Path, default=Path("buddydrone-walk"), help="output folder (default ./buddydrone-walk)")
 
 
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from flightstack import FlightstackError
+    from flightstack.link import check_connection_url
     from mission.errors import MissionError
     from perception.vip_model import VipModel
     from sitl.guided_walk import GuidedWalk, GuidedWalkConfig
 
+    if args.connect is not None:
+        try:
+            check_connection_url(args.connect)
+        except (ValueError, FlightstackError) as exc:
+            raise UserError(str(exc), 2) from None
     try:
         config = GuidedWalkConfig(start=args.start, destination=args.destination, closures=tuple(args.block),
                                   vip=VipModel(walking_speed_m_s=args.walking_speed), speedup=args.speedup, seed=args.seed,
-                                  instance=args.instance, out_dir=args.out)
+                                  instance=args.instance, out_dir=args.out, connect_url=args.connect, scenario=args.scenario)
         walk = GuidedWalk(config)
     except (MissionError, ValueError) as exc:
         raise UserError(str(exc), 4 if "route" in str(exc).lower() else 2) from None
-    print(f"buddydrone simulate: {walk.route.length_m:.0f} m walk on the embedded map (© OpenStreetMap contributors), "
-          f"speedup {config.speedup:g}; mock PX4 on udp 14540+{config.instance}")
+    world = walk.scenario
+    print(f"scenario {world.name}: {world.description}" if world.description else f"scenario {world.name}")
+    where = f"the autopilot at {args.connect} (real time)" if args.connect else f"mock PX4 on udp 14540+{config.instance}, speedup {config.speedup:g}"
+    print(f"buddydrone simulate: {walk.route.length_m:.0f} m walk on the embedded map (© OpenStreetMap contributors); {where}")
     from flightstack.mavsdk_logs import route_mavsdk_logs
 
     route_mavsdk_logs()
     if args.verbose == 0:
         logging.getLogger("sitl").setLevel(logging.WARNING)
-        logging.getLogger("sitl.guided_walk").setLevel(logging.WARNING)
     bar = tqdm(total=100, unit="%", desc="walking", bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f}% [{elapsed}]", mininterval=0.5)
+    lines: list[str] = []
 
     def progress(fraction: float) -> None:
         percent = int(100 * fraction)
@@ -67,15 +83,18 @@ def run(args: argparse.Namespace) -> int:
             bar.update(percent - bar.n)
 
     try:
-        report = asyncio.run(walk.run(progress))
-    except MissionError as exc:
+        report = asyncio.run(walk.run(progress, say=lines.append))
+    except (MissionError, FlightstackError) as exc:
         raise UserError(str(exc), 5) from None
     finally:
         bar.close()
+    for line in lines:
+        print(f"  {line}")
+    for cue in report.cues:
+        print(f"  {cue['time_s']:7.1f} s  [{cue['priority']}] {cue['text']}")
     summary = report.to_json()
-    for event in report.events:
-        if event.kind in ("cue", "reroute", "warning"):
-            print(f"  {event.time_s:7.1f} s  {event.kind:8s} {event.text}")
-    print(json.dumps({k: summary[k] for k in ("arrived", "route_length_m", "walked_m", "walk_duration_s", "reroutes", "drone", "perception")}, indent=2))
+    keys = ("arrived", "end_state", "route_length_m", "walked_m", "duration_s", "reroutes", "vip_collisions", "min_clearance_m",
+            "vip_in_image_share", "in_band_share", "cue_latency_s", "distance_mean_m", "height_mean_m", "perception")
+    print(json.dumps({k: summary[k] for k in keys}, indent=2))
     print(f"wrote {args.out / 'walk.json'}, {args.out / 'walk.png'} and annotated frames in {args.out / 'frames'}")
     return 0 if report.arrived else 5

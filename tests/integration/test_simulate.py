@@ -23,13 +23,16 @@ def test_simulate_walks_to_the_destination_with_the_vip_in_view(tmp_path):
     )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     report = json.loads((out / "walk.json").read_text())
-    assert report["arrived"]
+    assert report["arrived"] and report["end_state"] == "done"
     assert report["walked_m"] > 80.0
-    assert report["drone"]["vip_in_image_share"] > 0.8
-    assert 3.0 < report["drone"]["distance_to_vip_mean_m"] < 12.0
+    # measured against the truth: the simulated person, street and drone pose
+    assert report["vip_collisions"] == 0 and report["min_clearance_m"] > 0.0
+    assert report["vip_in_image_share"] >= 0.99
+    assert report["in_band_share"] >= 0.95
+    assert 3.0 < report["distance_mean_m"] < 12.0
     assert report["perception"]["decisions"] > 20
-    kinds = {e["kind"] for e in report["events"]}
-    assert "cue" in kinds and "flight" in kinds
+    states = [t["to"] for t in report["transitions"]]
+    assert states[:3] == ["takeoff", "acquire", "guide"] and states[-2:] == ["land", "done"] and "arrive" in states
     assert (out / "walk.png").stat().st_size > 10_000
     assert "You have arrived" in proc.stdout
 

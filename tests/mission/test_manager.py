@@ -648,6 +648,20 @@ def test_route_features_are_announced_ahead_and_again_close():
     assert cue.priority is CuePriority.WARNING
 
 
+def test_osm_route_features_are_said_in_their_own_words():
+    """A feature from the map (mission.route_features) says what its tags say, and steps get "now" at the last metres."""
+    from mission.route_features import RouteFeature as OsmFeature
+
+    w = guiding_world()
+    w.features = (OsmFeature("steps", 20.0, 57.0, -2.0, {"incline": "down", "step_count": 12}),
+                  OsmFeature("crossing", 40.0, 57.0, -2.0, {"signals": True, "type": "traffic_signals"}))
+    w.run_until(lambda o: w.vip_along_m > 45.0, 80.0)
+    said = [t for t in w.spoken() if "teps" in t or "rossing" in t]
+    assert said[0].startswith("Steps down in 12 m") and "12 steps" in said[0]
+    assert said[1] == "Steps down now."
+    assert said[2].startswith("Crossing with traffic lights in 12 m") and len(said) == 3  # a crossing: one announcement
+
+
 def test_cues_come_most_urgent_first():
     w = guiding_world()
     w.run_until(lambda o: TURN_AT_M - w.vip_along_m <= 12.0, 60.0)  # the next step's progress is inside the lead distance

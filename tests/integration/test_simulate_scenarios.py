@@ -1,0 +1,67 @@
+"""Every scenario of ``buddydrone simulate`` end to end on the mock, in simulated time: the walk of
+``buddydrone guide`` (one manager, one loop) on simulated ports, judged against the truth.
+
+Each walk: the mock over MAVLink/UDP, MAVSDK, the walk manager, the MPC follower, the simulated
+VIP's FOLLOW_TARGET and ears, the synthetic camera and the local planner.  Required of each: it
+arrives and lands, 0 collisions, the drone in the band >= 95 % of the time after settling, the
+VIP in the true image >= 99 %.  The short scenarios walk 95 m of Schoolhill; road-closure walks
+the default route, whose closure makes the drone re-plan.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+
+import pytest
+
+from flightstack.mavsdk_logs import route_mavsdk_logs
+from sitl.guided_walk import GuidedWalk, GuidedWalkConfig
+
+START = (57.147814, -2.102293)
+END = (57.14786, -2.10072)  # ~95 m east along Schoolhill
+
+pytestmark = pytest.mark.slow
+
+
+def _walk(tmp_path, scenario: str, instance: int, **kwargs) -> dict:
+    route_mavsdk_logs()
+    lines: list[str] = []
+    walk = GuidedWalk(GuidedWalkConfig(scenario=scenario, instance=instance, out_dir=tmp_path, seed=kwargs.pop("seed", 0), **kwargs))
+    report = asyncio.run(walk.run(say=lines.append))
+    print("\n".join(lines))
+    data = json.loads((tmp_path / "walk.json").read_text())
+    assert data == json.loads(json.dumps(report.to_json()))  # the file is the report
+    print({k: data[k] for k in ("arrived", "reroutes", "vip_collisions", "min_clearance_m", "vip_in_image_share", "in_band_share",
+                                "cue_latency_s", "walked_m", "duration_s")}, data["timing"]["loop_lateness"])
+    return data
+
+
+def _judge(data: dict) -> None:
+    assert data["arrived"] and data["end_state"] == "done", data["end_reason"]
+    assert data["vip_collisions"] == 0, data["min_clearance_m"]
+    assert data["min_clearance_m"] > 0.0
+    assert data["in_band_share"] >= 0.95
+    assert data["vip_in_image_share"] >= 0.99
+
+
+@pytest.mark.timeout(420)
+@pytest.mark.parametrize(("scenario", "instance"), [("footpath", 60), ("parked-cars", 61), ("crowded", 62), ("random", 63)])
+def test_each_scenario_arrives_without_a_collision_in_band_and_in_view(tmp_path, scenario, instance):
+    data = _walk(tmp_path, scenario, instance, start=START, destination=END)
+    _judge(data)
+    assert data["walked_m"] > 85.0
+    assert data["perception"]["decisions"] > 100  # the camera looked all the way, at 2 Hz
+    assert (tmp_path / "walk.png").stat().st_size > 10_000 and (tmp_path / "band.png").exists() and (tmp_path / "clearance.png").exists()
+
+
+@pytest.mark.timeout(900)
+def test_road_closure_is_seen_re_planned_round_and_the_walk_arrives(tmp_path):
+    data = _walk(tmp_path, "road-closure", 64)
+    _judge(data)
+    assert data["reroutes"] == 1
+    states = [t["to"] for t in data["transitions"]]
+    assert "reroute" in states and states.index("reroute") < states.index("arrive")
+    said = [c["text"] for c in data["cues"]]
+    assert any("blocked" in t for t in said) and any(t.startswith("Turn around") for t in said)
+    assert data["closures"], "the closure is in the report"
