@@ -115,9 +115,19 @@ def _finite(*values: float) -> bool:
     return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
 
 
+#: "straight" with the way's gap this far off the VIP's line (0.1 rad: 0.4 m at 4 m) is said as "slightly left/right":
+#: the centre partition is wide at a distance, and its free gap may pass beside what stands on the line
+BEAR_MIN_RAD = 0.1
+
+
 def _advice(decision: LocalDecision) -> str | None:
     """The local planner's way round (``left``, ``straight``, ``right``...), None when no way is free."""
-    return decision.heading.name if decision.heading is not None else None
+    heading = decision.heading
+    if heading is None:
+        return None
+    if heading.name == "straight" and _finite(heading.angle_rad) and abs(heading.angle_rad) >= BEAR_MIN_RAD:
+        return "slightly right" if heading.angle_rad > 0 else "slightly left"
+    return heading.name
 
 
 def _advice_text(advice: str | None) -> str:

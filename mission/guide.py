@@ -194,6 +194,8 @@ class GuidedWalkOnVehicle:
         self._lateness_s: list[float] = []  # per tick: walk seconds behind the loop's schedule
         self._step_s: list[float] = []  # per streamed setpoint: the follower's step, wall seconds
         self._perception_s: dict[str, list[float]] = {}  # per frame: each pipeline stage, wall seconds
+        self._perception_failed = False  # said once: the walk goes on by GPS
+        self._frames_saved: list[float] = []  # walk times of the annotated frames kept
         self._session: OffboardSession | None = None
         self._task: asyncio.Task | None = None
         self._refused: str | None = None
@@ -422,7 +424,7 @@ class GuidedWalkOnVehicle:
         try:
             result = task.result()
         except Exception as exc:  # a camera or model failure must not end the walk: the drone still guides by GPS
-            if not getattr(self, "_perception_failed", False):
+            if not self._perception_failed:
                 self._perception_failed = True
                 self.say(f"perception failed ({type(exc).__name__}: {exc}): guiding by GPS until it works again")
             log.debug("perception failed", exc_info=True)
@@ -441,9 +443,7 @@ class GuidedWalkOnVehicle:
 
     def _keep_frame(self, result: PipelineResult) -> None:
         """Annotated frames of the decisions that matter (a warning, a turn off straight, a re-route), 5 s apart."""
-        cfg, decision = self.config, result.decision
-        saved = getattr(self, "_frames_saved", [])
-        self._frames_saved = saved
+        cfg, decision, saved = self.config, result.decision, self._frames_saved
         if cfg.out_dir is None or len(saved) >= cfg.save_frames or not decision.vip_visible:
             return
         notable = decision.reroute or (decision.heading is not None and decision.heading.name != "straight") or any(

@@ -53,6 +53,9 @@ class PlannerConfig:
     n_partitions: int = 3  # Algorithm 1's left / centre / right; odd so the VIP's own partition is the centre
     vip: VipModel = field(default_factory=VipModel)  # the guided person (d', w): the one model the band reads too
     warning_factor: float = 4.0  # warn at 4 d' (about 11 m): time to slow down before a danger stop is needed
+    # Algorithm 2's strip ahead, metres: None is the paper's d' + d_buffer; the guided walk passes
+    # VipModel.avoidance_distance_m() (d' + d_buffer + the step aside), so the way round comes in time
+    avoid_within_m: float | None = None
     behind_tolerance_m: float = 0.5  # obstacles this far behind the VIP's feet still count (box and depth error)
     obstacle_min_height_m: float = 0.15  # lower boxes are ground texture or a kerb shadow, not an obstacle
     depth_clip_m: float = 15.0  # monocular depth beyond this is noise at 640x480; nothing that far decides a step
@@ -71,6 +74,8 @@ class PlannerConfig:
                 raise ValueError(f"{name} must be positive and finite, got {value}")
         if self.hysteresis_frames < 1:
             raise ValueError("hysteresis_frames must be >= 1")
+        if self.avoid_within_m is not None and not (math.isfinite(self.avoid_within_m) and self.avoid_within_m > 0):
+            raise ValueError(f"avoid_within_m must be positive and finite (or None: the paper's d'), got {self.avoid_within_m}")
 
     @property
     def danger_distance_m(self) -> float:
@@ -365,7 +370,8 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
 
     assessed = assess_obstacles(obs, vip, config)
     # Algorithm 2 looks at "objects within d'": the strip from beside the VIP to d' ahead.
-    within = [(a, d) for a, d in assessed if -config.behind_tolerance_m <= a.ahead_m <= config.danger_distance_m]
+    reach = config.danger_distance_m if config.avoid_within_m is None else config.avoid_within_m
+    within = [(a, d) for a, d in assessed if -config.behind_tolerance_m <= a.ahead_m <= reach]
     intervals = [(a.detection.box[0], a.detection.box[2], d) for a, d in within]
     default_depth = vip.depth_m if math.isfinite(vip.depth_m) else config.danger_distance_m
     free = free_space_widths(intervals, bounds, cam.fx, default_depth)

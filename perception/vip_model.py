@@ -59,9 +59,12 @@ class VipModel:
     t_react_s: float = VIP_REACTION_TIME_S  # eq. 2: cue to reaction; the conservative 2.0 s (VIPs react slower)
     buffer_fraction: float = 0.05  # d_buffer = 0.05 d', the paper's experiments
     required_width_m: float = 0.8  # w: a walker with a long cane sweeps about shoulder width plus 0.1-0.2 m
+    # after reacting, a step aside round an obstacle takes this long at walking pace (the paper's d' ends at the
+    # reaction: advised at d', a VIP reacting in 2 s walked into what stood on their line, 5 times in 95 m of crowd)
+    t_sidestep_s: float = 1.5
 
     def __post_init__(self) -> None:
-        for name in ("height_m", "t_detect_s", "t_react_s", "required_width_m"):
+        for name in ("height_m", "t_detect_s", "t_react_s", "required_width_m", "t_sidestep_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"VipModel.{name} must be a positive finite number, got {value!r}")
@@ -77,6 +80,15 @@ class VipModel:
         estimated speed, so a VIP who hurries gets a longer zone)."""
         speed = self.walking_speed_m_s if walking_speed_m_s is None else float(walking_speed_m_s)
         return speed * (self.t_detect_s + self.t_react_s)
+
+    def avoidance_distance_m(self, walking_speed_m_s: float | None = None) -> float:
+        """d' + d_buffer plus the step aside itself, metres: how far ahead a way round must be advised.
+
+        Eq. 2's d' is the distance walked until the VIP *reacts*; the step aside round the obstacle
+        needs ``t_sidestep_s`` more at walking pace.  The walk's local planner advises a heading for
+        obstacles this far ahead (``PlannerConfig.avoid_within_m``), not only within d'."""
+        speed = self.walking_speed_m_s if walking_speed_m_s is None else float(walking_speed_m_s)
+        return self.lookahead_m(walking_speed_m_s) + speed * self.t_sidestep_s
 
     def lookahead_m(self, walking_speed_m_s: float | None = None) -> float:
         """d' + d_buffer, metres: the ground ahead of the VIP the drone must keep in view."""

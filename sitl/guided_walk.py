@@ -158,7 +158,9 @@ class GuidedWalk:
         speaker = espeak_available()
         if cfg.speech_wavs and speaker is not None and cfg.out_dir is not None:
             sinks.append(EspeakSink(speaker, wav_dir=Path(cfg.out_dir) / "cues"))
-        pipeline = PerceptionPipeline(PipelineConfig(tracker="none", planner=PlannerConfig(vip=cfg.vip)), camera=camera)
+        # the way round is advised in time for the step aside, not only at the paper's d' (VipModel.avoidance_distance_m)
+        planner = PlannerConfig(vip=cfg.vip, avoid_within_m=cfg.vip.avoidance_distance_m())
+        pipeline = PerceptionPipeline(PipelineConfig(tracker="none", planner=planner), camera=camera)
         # A little inside flightstack's default speed fence (5 m/s), so the stream never hits it.
         follower = FollowerConfig(camera=camera, vip=cfg.vip, max_speed_xy_m_s=4.0)
         guide = GuideConfig(destination=cfg.destination, start=cfg.start, out_dir=Path(cfg.out_dir) if cfg.out_dir else None,

@@ -72,6 +72,33 @@ def test_barriers_across_the_whole_way_request_a_reroute():
     assert any("re-route" in r for r in d.reasons)
 
 
+def test_a_person_on_the_line_4_m_ahead_gets_a_way_round_only_with_the_walks_avoidance_distance():
+    """The paper's Algorithm 2 weighs obstacles within d' + d_buffer (2.72 m): a person standing on the
+    VIP's line 4 m ahead is not yet in it ("straight"); the walk's planner (avoid_within_m =
+    VipModel.avoidance_distance_m(), 4.5 m: the step aside after the 2 s reaction) sends the VIP round."""
+    from perception.local_planner import PlannerConfig
+    from perception.vip_model import VipModel
+    from sitl.world import SHIRT_COLOURS, Scenario, pedestrian, street
+
+    w = street()
+    w.add(pedestrian(4.0, 0.1, SHIRT_COLOURS[0], name="person on the line"))
+    scene = Scenario("person ahead", w, 0.0, 0.0, (-3.0, 0.0, -3.5))
+    camera = SyntheticCamera(scene.world)
+    frame = camera.render(scene.drone_position_ned_m, scene.drone_yaw_rad, (0.0, 0.0), 0.0, 0.0)
+    paper = PerceptionPipeline(PipelineConfig(tracker="none")).process(frame).decision
+    assert paper.heading is not None and paper.heading.name == "straight"
+    vip = VipModel()
+    assert 4.4 < vip.avoidance_distance_m() < 4.6
+    walk = PerceptionPipeline(PipelineConfig(tracker="none", planner=PlannerConfig(avoid_within_m=vip.avoidance_distance_m())))
+    decision = walk.process(frame).decision
+    # the centre partition is wide at 4 m: still "straight", but towards its free gap left of the person
+    assert decision.heading is not None and not decision.reroute
+    assert decision.heading.angle_rad < -0.1 and abs(paper.heading.angle_rad) < 0.05
+    from mission.cue_policy import _advice
+
+    assert _advice(decision) == "slightly left" and _advice(paper) == "straight"
+
+
 def test_the_vip_is_found_by_the_vest_and_not_counted_as_an_obstacle():
     result = run_scenario(scenario_crowd())
     vip = result.observation.vip
