@@ -60,6 +60,10 @@ def _result_name(exc: BaseException) -> str | None:
     return getattr(result, "name", None) if result is not None else None
 
 
+#: seconds between setting MIS_TAKEOFF_ALT and the take-off command (see :meth:`Vehicle.takeoff`)
+TAKEOFF_PARAM_SETTLE_S = 0.5
+
+
 class Vehicle:
     """A connected PX4 vehicle; create with ``await Vehicle.connect(url)``.
 
@@ -231,6 +235,10 @@ class Vehicle:
         if not self.state().armed:
             raise CommandRejected("takeoff needs an armed vehicle: call arm() first")
         await self._command("set takeoff altitude", lambda: self._action.set_takeoff_altitude(float(altitude_m)))
+        # PX4's navigator takes MIS_TAKEOFF_ALT on its next parameter update, not when the set is acknowledged:
+        # a take-off sent at once flew the old value ("Using default takeoff altitude: 2.5 m" after 5.3 was set,
+        # in CI and here, ending at 2.2 m).  Half a second is many navigator cycles.
+        await asyncio.sleep(TAKEOFF_PARAM_SETTLE_S)
         state = await self._change_mode(
             "takeoff", self._action.takeoff, FlightMode.TAKEOFF,
             accept=lambda s: s.flight_mode == FlightMode.TAKEOFF or (s.in_air and s.flight_mode == FlightMode.HOLD),

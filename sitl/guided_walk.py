@@ -103,7 +103,9 @@ class GuidedWalk:
     def _path_ne(self, route: Route) -> np.ndarray:
         return np.asarray(self.frame.to_ned(route.latitudes_deg, route.longitudes_deg), float).reshape(-1, 3)[:, :2]
 
-    async def run(self, progress: Callable[[float], None] | None = None, say: Callable[[str], None] = log.info) -> GuideReport:
+    async def run(self, progress: Callable[[float], None] | None = None, say: Callable[[str], None] = log.info,
+                  abort: asyncio.Event | None = None) -> GuideReport:
+        """The walk; ``abort`` set (Ctrl-C): Hold, then Land, as ``buddydrone guide`` does."""
         from perception.local_planner import PlannerConfig
         from perception.pipeline import PerceptionPipeline, PipelineConfig
         from sitl import MockAutopilot, SitlConfig
@@ -170,9 +172,9 @@ class GuidedWalk:
                                    follower_config=follower)
         background = [asyncio.ensure_future(vip.run()), asyncio.ensure_future(truth.run(clock))]
         if progress is not None:
-            background.append(asyncio.ensure_future(self._report_progress(vip, clock, progress)))
+            background.append(asyncio.ensure_future(self._report_progress(vip, progress)))
         try:
-            report = await walk.run(asyncio.Event())
+            report = await walk.run(abort or asyncio.Event())
         finally:
             vip.stop()
             truth.stop()
@@ -186,7 +188,7 @@ class GuidedWalk:
         return report
 
     @staticmethod
-    async def _report_progress(vip, clock, progress: Callable[[float], None]) -> None:
+    async def _report_progress(vip, progress: Callable[[float], None]) -> None:
         while True:
             total = vip.walked_before_m + vip.walker.length_m
             progress(min(1.0, vip.walked_m / max(1.0, total)))
@@ -194,11 +196,8 @@ class GuidedWalk:
 
     def _write_pictures(self, report: GuideReport, out_dir: Path) -> None:
         """h' and d over time with the band, and the VIP's clearance over time (beside walk.png)."""
-        try:
-            from mission import walk_plots
-        except ImportError:  # the plots module is optional here: walk.json and walk.png are written by the walk
-            return
         from controllers.geometry import derive_band
+        from mission import walk_plots
 
         cfg = self.config
         follower = FollowerConfig(camera=CameraModel(), vip=cfg.vip)

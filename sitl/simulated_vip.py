@@ -22,6 +22,7 @@ from shapely.geometry import LineString
 
 from flightstack.local_frame import LocalFrame
 from mission.cue_policy import SpokenCue
+from mission.ports import Clock
 from perception.vip_model import VipModel
 from sitl.route_walker import RouteWalker, RouteWalkerState, WalkerImperfection
 
@@ -36,7 +37,7 @@ SIMPLIFY_TOLERANCE_M = 1.0
 class SimulatedVip:
     """Walks ``path_ne_m`` (the walk's local NE metres) once ``walk_when()``; FOLLOW_TARGET to 127.0.0.1:``port``."""
 
-    def __init__(self, frame: LocalFrame, clock, path_ne_m: np.ndarray, port: int, *, speed_m_s: float = 1.2,
+    def __init__(self, frame: LocalFrame, clock: Clock, path_ne_m: np.ndarray, port: int, *, speed_m_s: float = 1.2,
                  imperfection: WalkerImperfection | None = None, seed: int = 0, vip: VipModel | None = None,
                  fix_rate_hz: float = 10.0, step_hz: float = 20.0,
                  walk_when: Callable[[], bool] = lambda: True, ground_altitude_amsl_m: float = 0.0, system_id: int = 200) -> None:

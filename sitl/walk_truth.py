@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mission.ports import Clock
 from perception.camera import CameraModel
 from perception.vip_model import VipModel
 from sitl.simulated_vip import SimulatedVip
@@ -68,7 +69,7 @@ class WalkTruth:
         self.samples.append(s)
         return s
 
-    async def run(self, clock) -> None:
+    async def run(self, clock: Clock) -> None:
         while not self._stop.is_set():
             now = clock.now()
             self.sample(now)

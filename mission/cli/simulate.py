@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
             bar.update(percent - bar.n)
 
     try:
-        report = asyncio.run(walk.run(progress, say=lines.append))
+        report = asyncio.run(_walk_with_interrupts(walk, progress, lines.append))
     except (MissionError, FlightstackError) as exc:
         raise UserError(str(exc), 5) from None
     finally:
@@ -98,3 +98,22 @@ def run(args: argparse.Namespace) -> int:
     print(json.dumps({k: summary[k] for k in keys}, indent=2))
     print(f"wrote {args.out / 'walk.json'}, {args.out / 'walk.png'} and annotated frames in {args.out / 'frames'}")
     return 0 if report.arrived else 5
+
+
+async def _walk_with_interrupts(walk, progress, say):
+    """Ctrl-C (or SIGTERM): Hold, then Land, as on a real vehicle; the walk's report still comes back."""
+    import signal
+
+    abort = asyncio.Event()
+
+    def interrupt() -> None:
+        print("\ninterrupt: holding, then landing", flush=True)
+        abort.set()
+
+    loop = asyncio.get_running_loop()
+    try:
+        loop.add_signal_handler(signal.SIGINT, interrupt)
+        loop.add_signal_handler(signal.SIGTERM, interrupt)
+    except (NotImplementedError, RuntimeError):
+        pass
+    return await walk.run(progress, say=say, abort=abort)

@@ -43,3 +43,24 @@ def test_simulate_refuses_a_start_off_the_map():
     proc = subprocess.run([sys.executable, "-m", "mission.cli", "simulate", "--from", "0,0"], capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert "off" in proc.stderr.lower() or "from every" in proc.stderr.lower() or "map" in proc.stderr.lower()
+
+
+@pytest.mark.timeout(240)
+def test_ctrl_c_holds_then_lands_and_the_report_says_so(tmp_path):
+    """SIGINT during the walk: the manager holds (ABORT), then lands; the walk ends landed with its report."""
+    import signal
+    import time
+
+    out = tmp_path / "walk"
+    proc = subprocess.Popen([sys.executable, "-m", "mission.cli", "simulate", "--from", f"{START[0]},{START[1]}", "--to",
+                             f"{END[0]},{END[1]}", "--instance", "65", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(35.0)  # about 60 s into the walk at 2x: guiding
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=180)
+    assert proc.returncode == 5, stdout[-2000:] + stderr[-2000:]  # not arrived
+    assert "Traceback" not in stderr and "holding, then landing" in stdout
+    report = json.loads((out / "walk.json").read_text())
+    states = [t["to"] for t in report["transitions"]]
+    assert "guide" in states and states[-3:] == ["abort", "land", "done"], states
+    assert not report["arrived"] and report["end_state"] == "done"
