@@ -19,7 +19,8 @@ It is the shell round the manager and its ports:
 One loop at the follower's setpoint rate (50 Hz): read the VIP's fixes and the
 vehicle's telemetry, step the manager (10 Hz), act on its command (take off,
 open the offboard session, follow, hold, land, or stop commanding at once),
-stream the follower's setpoint.  Slow actions (take-off, entering OFFBOARD,
+stream the follower's setpoint (:class:`mission.follow_stream.FollowStream`, the
+tick ``buddydrone follow`` streams with too).  Slow actions (take-off, entering OFFBOARD,
 landing) run as tasks, so the manager keeps watching while they happen.
 Every exit path leaves the vehicle landed or holding, and says which.
 """
@@ -39,17 +40,20 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from controllers.autopilot_limits import read_autopilot_limits, with_autopilot_gains
-from controllers.follower import STOP, VIP_LOST, Follower, FollowerConfig, VehicleKinematics
+from controllers.follower import STOP, VIP_LOST, Follower, FollowerConfig
 from controllers.geometry import BandConfig, derive_band
 from flightstack import FlightstackError, Geofence, Vehicle
+from flightstack.errors import OffboardSessionEnded
 from flightstack.follow_me_peer import FollowMePeerConfig
 from flightstack.follow_target import FollowTargetReceiver, TargetFix
 from flightstack.local_frame import LocalFrame
 from flightstack.offboard import OffboardSession
+from flightstack.state import VehicleState
 from mission.cue_policy import CuePriority, SpokenCue
 from mission.cue_sinks import CueFanout, RecordingSink, StatusTextSink
 from mission.cues import RouteTracker, turn_by_turn
 from mission.errors import MissionError
+from mission.follow_stream import FollowStream
 from mission.geodesy import distance_m
 from mission.manager import (
     TERMINAL_STATES,
@@ -98,6 +102,10 @@ class GuideConfig:
     max_duration_s: float = 3600.0  # an hour's walk is the battery's limit of a small quadrotor
     # the paper's planner at 2 Hz: a walking VIP moves 0.6 m between decisions, well inside the 2.7 m lookahead
     perception_rate_hz: float = 2.0
+    # simulation in lockstep only (buddydrone simulate): a frame's decision is waited for, the simulated time
+    # held, this long after the frame, so perception takes the same simulated time however loaded the CPU is;
+    # None on a real vehicle: real time waits for nobody
+    perception_latency_s: float | None = None
     save_frames: int = 6  # annotated frames kept in out_dir/frames: the first decisions that matter, 5 s apart
     out_dir: Path | None = None  # the report folder (walk.json, walk.png); None: no files
 
@@ -109,6 +117,8 @@ class GuideConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise GuideError(f"{name} must be positive and finite, got {value}")
+        if self.perception_latency_s is not None and not (math.isfinite(self.perception_latency_s) and self.perception_latency_s >= 0):
+            raise GuideError(f"perception_latency_s must be None or >= 0, got {self.perception_latency_s}")
 
 
 @dataclass
@@ -137,7 +147,6 @@ class GuideReport:
     offboard: dict = field(default_factory=dict)
     vip_track: list[tuple[float, float]] = field(default_factory=list)
     drone_track: list[tuple[float, float]] = field(default_factory=list)
-    routes: list[list[tuple[float, float]]] = field(default_factory=list)  # the first route, then each re-plan's
     closures: list[tuple[float, float]] = field(default_factory=list)  # where the way was found shut (lat, lon)
     band_samples: list[tuple[float, float, float, bool]] = field(default_factory=list)  # (t, d, h', in band) once settled
 
@@ -192,9 +201,12 @@ class GuidedWalkOnVehicle:
         self._cue_latencies: list[float] = []
         self._all_routes: list[Route] = []  # the first, then each re-plan's (the map draws them all)
         self._lateness_s: list[float] = []  # per tick: walk seconds behind the loop's schedule
-        self._step_s: list[float] = []  # per streamed setpoint: the follower's step, wall seconds
+        self._follow_stream: FollowStream | None = None  # the offboard loop's tick (fixes in, setpoint out)
         self._perception_s: dict[str, list[float]] = {}  # per frame: each pipeline stage, wall seconds
         self._perception_failed = False  # said once: the walk goes on by GPS
+        self._held_for_perception_s = 0.0  # wall seconds the loop waited for a decision (lockstep simulation only)
+        self._loop_wall_start_s = math.nan
+        self._loop_wall_s = math.nan  # the loop's wall duration: with the walk's, the simulated-time factor achieved
         self._frames_saved: list[float] = []  # walk times of the annotated frames kept
         self._session: OffboardSession | None = None
         self._task: asyncio.Task | None = None
@@ -241,7 +253,7 @@ class GuidedWalkOnVehicle:
         first = await self._first_fix(vehicle, receiver, abort)
         route, planner = self._plan(first)
         self.report.route_length_m = route.length_m
-        self._route_planner, self._route, self._first_route = planner, route, route
+        self._route_planner, self._route = planner, route
         self._install_route(route, [])
         fence = await self._fences(vehicle, frame, route)
         follower_cfg = with_autopilot_gains(self.follower_config, params)
@@ -258,7 +270,6 @@ class GuidedWalkOnVehicle:
     def _install_route(self, route: Route, lead_in: list[tuple[float, float]]) -> None:
         """The route the VIP walks from now on: kept for the report and told to the route listener."""
         points = list(zip(route.latitudes_deg, route.longitudes_deg, strict=True))
-        self.report.routes.append([(float(a), float(b)) for a, b in points])
         self._all_routes.append(route)
         if self.route_listener is not None:
             self.route_listener.route_installed(points, lead_in)
@@ -317,9 +328,11 @@ class GuidedWalkOnVehicle:
         period = 1.0 / follower.config.setpoint_rate_hz
         decide_every = max(1, round(follower.config.setpoint_rate_hz / cfg.manager_rate_hz))
         band = derive_band(follower.config.camera, follower.config.vip, follower.config.band)
-        self._frame = frame
+        stream = self._follow_stream = FollowStream(follower, frame, clock)
         tracker = RouteTracker(self._route)
+        await clock.sleep_until(clock.now())  # a lockstep clock (simulation) holds its time from here on: the loop leads it
         t_start = clock.now()
+        self._loop_wall_start_s = time.monotonic()
         tick, route_id, replan_failed = 0, 0, None
         last_fix: VipFix | None = None
         last_latlon: tuple[float, float] | None = None
@@ -329,33 +342,34 @@ class GuidedWalkOnVehicle:
         perceiving: asyncio.Task | None = None
         decision = None
         next_frame_s = t_start
+        frame_at = t_start
         while True:
             t = clock.now()
+            if perceiving is not None and not perceiving.done() and cfg.perception_latency_s is not None \
+                    and t - frame_at >= cfg.perception_latency_s:
+                started = time.perf_counter()
+                await asyncio.wait({perceiving})  # lockstep: the simulated time waits for the decision
+                self._held_for_perception_s += time.perf_counter() - started
             self._lateness_s.append(t - (t_start + tick * period))  # > 0: the loop runs behind its 50 Hz schedule
             state = vehicle.state()
             receiver.peer.armed = state.armed
             ground_down = state.ground_down_m if math.isfinite(state.ground_down_m) else 0.0
-            for fx in receiver.drain():
-                if not (math.isfinite(fx.latitude_deg) and math.isfinite(fx.longitude_deg)):
-                    continue
-                n, e, _ = frame.to_ned(fx.latitude_deg, fx.longitude_deg)
-                ned = (float(n), float(e), ground_down)
-                t_fix = min(t, clock.at_monotonic(fx.received_monotonic_s))
-                vel = None if fx.velocity_ned_m_s is None else np.array([fx.velocity_ned_m_s[0], fx.velocity_ned_m_s[1], 0.0])
-                follower.observe_vip(t_fix, np.array(ned), vel, None)
+            for fed in stream.observe(receiver.drain(), ground_down, t):
+                fx = fed.fix
                 if last_latlon is not None:
                     step = distance_m(last_latlon[0], last_latlon[1], fx.latitude_deg, fx.longitude_deg)
                     self.report.walked_m += step if step < 10.0 else 0.0  # a GNSS jump is not a walk
-                last_fix, last_latlon = VipFix(t_fix, ned), (fx.latitude_deg, fx.longitude_deg)
+                last_fix, last_latlon = VipFix(fed.time_s, tuple(float(v) for v in fed.position_ned_m)), (fx.latitude_deg, fx.longitude_deg)
                 self.report.vip_track.append(last_latlon)
             if perceiving is not None and perceiving.done():
                 decision = self._perceived(perceiving)
                 perceiving = None
             if (self.frames is not None and perceiving is None and t >= next_frame_s
                     and manager.state in (WalkState.GUIDE, WalkState.REROUTE)):
-                next_frame_s = t + 1.0 / cfg.perception_rate_hz
+                next_frame_s, frame_at = t + 1.0 / cfg.perception_rate_hz, t
                 # render or decode, then perceive, in a worker thread: the stream keeps its 50 Hz meanwhile
-                perceiving = asyncio.ensure_future(asyncio.to_thread(self._perceive, t))
+                pose = (np.array(state.position_ned_m, float), float(state.yaw_rad))  # a real camera's frame is seen from here
+                perceiving = asyncio.ensure_future(asyncio.to_thread(self._perceive, t, pose))
             if tick % decide_every == 0:
                 progress = tracker.progress(*last_latlon) if last_latlon is not None else None
                 snapshot = VehicleSnapshot.from_state(state, offboard_active=self._session is not None and self._session.active,
@@ -391,7 +405,7 @@ class GuidedWalkOnVehicle:
                 if t - t_start > cfg.max_duration_s:
                     abort.set()
             if out is not None and out.command.kind in (CommandKind.FOLLOW, CommandKind.HOLD, CommandKind.CLIMB):
-                await self._stream(vehicle, follower, t)
+                await self._stream(stream, vehicle.state(), t)
             if self._session is not None and self._session.active and follower.state not in (STOP, VIP_LOST):
                 est = follower.estimator.estimate(t)
                 pos = np.array(state.position_ned_m, float)
@@ -408,16 +422,28 @@ class GuidedWalkOnVehicle:
             perceiving.cancel()
             await asyncio.gather(perceiving, return_exceptions=True)
         await self._cancel_task()
+        self._loop_wall_s = time.monotonic() - self._loop_wall_start_s
         self._finish(manager, clock.now() - t_start)
 
     # --- the camera --------------------------------------------------------------------------------
-    def _perceive(self, t: float) -> PipelineResult | None:
-        """One frame through the local planner (a worker thread); None: the camera had no frame."""
+    def _perceive(self, t: float, pose: tuple[np.ndarray, float]) -> PipelineResult | None:
+        """One frame through the local planner (a worker thread); None: the camera had no frame.
+
+        A simulated frame carries its own pose; a real camera's image (an ndarray) is placed at the
+        vehicle's pose when the frame was asked for (``pose``: NED position, yaw) and stamped ``t``.
+        """
         assert self.frames is not None and self.pipeline is not None
         started = time.perf_counter()
         image = self.frames.capture(t)
         self._perception_s.setdefault("capture", []).append(time.perf_counter() - started)  # a render in simulation
-        return None if image is None else self.pipeline.process(image)
+        if image is None:
+            return None
+        if isinstance(image, np.ndarray):
+            position, yaw = pose
+            if not (np.all(np.isfinite(position)) and math.isfinite(yaw)):
+                return None  # no estimate to place the frame at: skip it, the walk guides by GPS meanwhile
+            return self.pipeline.process(image, drone_position_ned_m=position, drone_yaw_rad=yaw, time_s=t)
+        return self.pipeline.process(image)
 
     def _perceived(self, task: asyncio.Task):
         """The finished frame's decision (None if it failed: the walk goes on by GPS, and says so once)."""
@@ -528,7 +554,8 @@ class GuidedWalkOnVehicle:
         # 50 Hz of the walk's time: a mock K times faster than real time is streamed K times as often
         session = vehicle.offboard(fence=fence, rate_hz=min(200.0, 50.0 * self.clock.speedup))
         try:
-            await session.__aenter__()
+            async with self.clock.real_time():  # the pre-stream and MAVSDK's mode command are timed in wall seconds
+                await session.__aenter__()
         except FlightstackError as exc:
             self._refused = f"OFFBOARD refused: {exc}"
             return
@@ -553,24 +580,14 @@ class GuidedWalkOnVehicle:
             except FlightstackError as exc:
                 log.error("leaving offboard (%s) failed: %s", why, exc)
 
-    async def _stream(self, vehicle: Vehicle, follower: Follower, t: float) -> None:
+    async def _stream(self, stream: FollowStream, state: VehicleState, t: float) -> None:
         session = self._session
         if session is None or not session.active:
             return
-        s = vehicle.state()
-        # the position's own time on the walk's clock: stamped when it arrived
-        t_pos = min(t, self.clock.at_monotonic(s.position_stamp_s)) if math.isfinite(s.position_stamp_s) else t
-        kin = VehicleKinematics(t_pos, np.array(s.position_ned_m, float), np.array(s.velocity_ned_m_s, float), float(s.yaw_rad))
-        if not (np.all(np.isfinite(kin.position_ned_m)) and math.isfinite(kin.yaw_rad)):
-            return  # no fresh estimate: the session keeps streaming its last (checked) setpoint
-        started = time.perf_counter()
-        sp = follower.step(t, kin)
-        self._step_s.append(time.perf_counter() - started)
         try:
-            await session.set(position_ned_m=tuple(sp.position_ned_m), velocity_ned_m_s=tuple(sp.velocity_ned_m_s),
-                              acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2), yaw_rad=follower.yaw_setpoint_without_rate(sp))
-        except FlightstackError as exc:  # a refused setpoint (fence, NaN) is logged; the last good one keeps streaming
-            log.warning("setpoint refused: %s", exc)
+            await stream.send(session, state, t)
+        except OffboardSessionEnded:
+            pass  # PX4 left OFFBOARD or a pilot took over: the manager sees it in the next snapshot and acts
 
     # --- the report ---------------------------------------------------------------------------------
     def _finish(self, manager: WalkManager, duration_s: float) -> None:
@@ -600,11 +617,15 @@ class GuidedWalkOnVehicle:
             return {"median_ms": round(float(np.median(a)), 2), "p99_ms": round(float(np.percentile(a, 99)), 2), "n": int(a.size)} if a.size else {}
 
         late = np.asarray(self._lateness_s, float) * 1000.0
+        factor = self.report.duration_s / self._loop_wall_s if self._loop_wall_s > 0 else math.nan
         return {
             "clock_speedup": self.clock.speedup,
+            "loop_wall_s": round(self._loop_wall_s, 2) if math.isfinite(self._loop_wall_s) else None,
+            "sim_time_factor": round(factor, 2) if math.isfinite(factor) else None,  # walk seconds per wall second
             "loop_lateness": {"p50_ms": round(float(np.median(late)), 2), "p99_ms": round(float(np.percentile(late, 99)), 2),
                               "max_ms": round(float(late.max()), 2)} if late.size else {},
-            "follower_step": ms(self._step_s),
+            "follower_step": ms(self._follow_stream.step_s if self._follow_stream is not None else []),
+            "held_for_perception_wall_s": round(self._held_for_perception_s, 2),
             "perception": {stage: ms(v) for stage, v in self._perception_s.items()},
         }
 
@@ -619,7 +640,7 @@ class GuidedWalkOnVehicle:
         r = self.report
         tracks = {"VIP (FOLLOW_TARGET fixes)": tuple(zip(*r.vip_track)) if r.vip_track else ((), ()),
                   "drone": tuple(zip(*r.drone_track)) if r.drone_track else ((), ())}
-        original = self._first_route if r.reroutes else None
+        original = self._all_routes[0] if r.reroutes else None
         between = {f"re-planned route {i}": route for i, route in enumerate(self._all_routes[1:-1], start=1)}
         plot_route(out_dir / "walk.png", self._route_planner.network, self._route, original_route=original, routes=between or None,
                    closures=r.closures or None, cues=turn_by_turn(self._route),

@@ -21,6 +21,7 @@ Cues have their own port, :class:`mission.cue_sinks.CueSink`.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from collections.abc import Sequence
 from typing import Any, Protocol, runtime_checkable
@@ -49,6 +50,11 @@ class Clock(Protocol):
         """Return once the walk time reached ``time_s`` (at once if it already has)."""
         ...
 
+    def real_time(self) -> contextlib.AbstractAsyncContextManager:
+        """``async with clock.real_time():`` for an exchange timed in wall seconds (MAVSDK's commands, the
+        offboard pre-stream): a simulated clock in lockstep runs no faster than real time inside."""
+        ...
+
 
 class WallClock:
     """Real time: a real vehicle, or real PX4 SITL (which runs in real time only)."""
@@ -66,6 +72,9 @@ class WallClock:
 
     async def sleep_until(self, time_s: float) -> None:
         await asyncio.sleep(max(0.0, self._t0 + time_s - time.monotonic()))
+
+    def real_time(self) -> contextlib.AbstractAsyncContextManager:
+        return contextlib.nullcontext()  # it is real time
 
 
 @runtime_checkable

@@ -56,6 +56,10 @@ class PlannerConfig:
     # Algorithm 2's strip ahead, metres: None is the paper's d' + d_buffer; the guided walk passes
     # VipModel.avoidance_distance_m() (d' + d_buffer + the step aside), so the way round comes in time
     avoid_within_m: float | None = None
+    # how often the planner decides (the guided walk: 1 / perception_rate_hz, 0.5 s at 2 Hz): the paper's t_detect
+    # assumes every frame is planned, so an obstacle may cross d' just after a decision and be said a period late;
+    # danger then starts one period of walking further out.  0: every frame decides (the paper)
+    decision_period_s: float = 0.0
     behind_tolerance_m: float = 0.5  # obstacles this far behind the VIP's feet still count (box and depth error)
     obstacle_min_height_m: float = 0.15  # lower boxes are ground texture or a kerb shadow, not an obstacle
     depth_clip_m: float = 15.0  # monocular depth beyond this is noise at 640x480; nothing that far decides a step
@@ -72,6 +76,8 @@ class PlannerConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive and finite, got {value}")
+        if not (math.isfinite(self.decision_period_s) and 0.0 <= self.decision_period_s <= 5.0):
+            raise ValueError(f"decision_period_s must be within [0, 5], got {self.decision_period_s}")
         if self.hysteresis_frames < 1:
             raise ValueError("hysteresis_frames must be >= 1")
         if self.avoid_within_m is not None and not (math.isfinite(self.avoid_within_m) and self.avoid_within_m > 0):
@@ -79,8 +85,14 @@ class PlannerConfig:
 
     @property
     def danger_distance_m(self) -> float:
-        """d' + d_buffer (paper Eq. 2) at the VIP's nominal speed, metres."""
-        return self.vip.lookahead_m()
+        """d' + d_buffer (paper Eq. 2) at the VIP's nominal speed, plus one decision period's walk, metres."""
+        return self.vip.lookahead_m() + self.vip.walking_speed_m_s * self.decision_period_s
+
+    @property
+    def avoid_distance_m(self) -> float:
+        """Algorithm 2's strip ahead: ``avoid_within_m`` (or the paper's d' + d_buffer), plus one decision period's walk."""
+        base = self.vip.lookahead_m() if self.avoid_within_m is None else self.avoid_within_m
+        return base + self.vip.walking_speed_m_s * self.decision_period_s
 
     @property
     def warning_distance_m(self) -> float:
@@ -370,10 +382,10 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
 
     assessed = assess_obstacles(obs, vip, config)
     # Algorithm 2 looks at "objects within d'": the strip from beside the VIP to d' ahead.
-    reach = config.danger_distance_m if config.avoid_within_m is None else config.avoid_within_m
+    reach = config.avoid_distance_m
     within = [(a, d) for a, d in assessed if -config.behind_tolerance_m <= a.ahead_m <= reach]
     intervals = [(a.detection.box[0], a.detection.box[2], d) for a, d in within]
-    default_depth = vip.depth_m if math.isfinite(vip.depth_m) else config.danger_distance_m
+    default_depth = vip.depth_m if math.isfinite(vip.depth_m) else config.vip.lookahead_m()
     free = free_space_widths(intervals, bounds, cam.fx, default_depth)
 
     if obs.depth_m is not None:
@@ -461,10 +473,10 @@ def _without_garbage(obs: Observation, reasons: list[str]) -> Observation:
 
 def _bearing_rad(cam: CameraModel, target_px: tuple[float, float], vip: VipReference, config: PlannerConfig) -> float:
     """Angle from straight ahead to the middle of the chosen free span, d' ahead of the VIP."""
-    z = vip.depth_m if math.isfinite(vip.depth_m) else config.danger_distance_m
+    z = vip.depth_m if math.isfinite(vip.depth_m) else config.vip.lookahead_m()
     lateral_target = (0.5 * (target_px[0] + target_px[1]) - cam.cx) * z / cam.fx
     lateral_vip = (vip.pixel[0] - cam.cx) * z / cam.fx
-    return math.atan2(lateral_target - lateral_vip, config.danger_distance_m)
+    return math.atan2(lateral_target - lateral_vip, config.vip.lookahead_m())
 
 
 class LocalPlanner:

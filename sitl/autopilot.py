@@ -41,6 +41,7 @@ from sitl.commander import Commander
 from sitl.estimator import PositionEstimator
 from sitl.faults import FaultInjection
 from sitl.link_endpoint import LinkEndpoint
+from sitl.lockstep import LockstepGate
 from sitl.mavlink_link import MavlinkLink
 from sitl.mavlink_receiver import MavlinkReceiver
 from sitl.navigator import Navigator, Phase
@@ -67,8 +68,10 @@ _STEPS_BETWEEN_READS = 5
 class MockAutopilot:
     """PX4-faithful MAVLink autopilot; ``start()`` runs it in a background thread."""
 
-    def __init__(self, config: SitlConfig | None = None, faults: FaultInjection | None = None) -> None:
+    def __init__(self, config: SitlConfig | None = None, faults: FaultInjection | None = None,
+                 lockstep: LockstepGate | None = None) -> None:
         self.config = config or SitlConfig()
+        self.lockstep = lockstep  # set: simulated time waits for the loop that flies us (sitl.lockstep)
         self.faults = faults or FaultInjection(seed=self.config.seed)
         cfg = self.config
         self.params = ParameterStore({"MAV_SYS_ID": cfg.system_id, **cfg.params})
@@ -193,39 +196,70 @@ class MockAutopilot:
 
     def _run(self) -> None:
         speedup = self.config.speedup
+        gate = self.lockstep
         self.wall_start_s = time.monotonic()
         sim_base_s = self.status.time_s
         wall_base_s = self.wall_start_s
+        pace = speedup
         self._started.set()
-        socks = [ep.link for ep in self._endpoints]
+        socks = [ep.link for ep in self._endpoints] + ([gate.wake_socket] if gate is not None else [])
         while not self._stop.is_set():
-            target_sim = sim_base_s + (time.monotonic() - wall_base_s) * speedup
-            self._catch_up(target_sim)
-            lag = target_sim - self.status.time_s
-            if lag > MAX_SIM_LAG_S:
+            now = time.monotonic()
+            if gate is not None and min(speedup, gate.max_pace()) != pace:  # a real-time section began or ended
+                pace, sim_base_s, wall_base_s = min(speedup, gate.max_pace()), self.status.time_s, now
+            paced = sim_base_s + (now - wall_base_s) * pace
+            limit = gate.limit_s(now) if gate is not None else math.inf
+            if math.isfinite(limit):  # up to the first physics step at or past the grant: its waiter must wake
+                limit = self.status.time_s + max(0, math.ceil((limit - self.status.time_s) / self.dt_s - 1e-6)) * self.dt_s
+            self._catch_up(min(paced, limit))
+            held = limit < paced
+            if held:
+                # Waiting for the loop: the wall pacing starts again from here when the next grant comes.
+                sim_base_s, wall_base_s = self.status.time_s, time.monotonic()
+            elif paced - self.status.time_s > MAX_SIM_LAG_S:
                 # The CPU cannot keep up (or the process was starved): let simulated time slow
                 # down instead of bursting ahead, as PX4's lockstep waits for its simulator.
                 # A burst would age every client's last setpoint by the whole stall at once.
-                self.sim_lag_s += lag
+                self.sim_lag_s += paced - self.status.time_s
                 sim_base_s = self.status.time_s
                 wall_base_s = time.monotonic()
             self.receiver.receive_all()
-            wait_s = max(0.0, (self.status.time_s + self.dt_s - (sim_base_s + (time.monotonic() - wall_base_s) * speedup)) / speedup)
+            if held and self.status.time_s + self.dt_s > limit + 1e-9:
+                wait_s = 0.05  # until a grant (the wake socket) or a message arrives
+            else:
+                wait_s = max(0.0, (self.status.time_s + self.dt_s - (sim_base_s + (time.monotonic() - wall_base_s) * pace)) / pace)
             if wait_s > 0:
+                started = time.monotonic()
                 try:
                     select.select(socks, [], [], min(wait_s, 0.05))
                 except (OSError, ValueError):
                     time.sleep(min(wait_s, 0.05))
+                if gate is not None:
+                    gate.drain_wakeups()
+                    if held:
+                        gate.held_wall_s += time.monotonic() - started
 
     def _catch_up(self, target_sim_s: float) -> None:
         """Step the simulation up to ``target_sim_s`` (at most 50 steps), reading the links every 5 steps."""
         steps = 0
-        while self.status.time_s + self.dt_s <= target_sim_s + 1e-9 and steps < _MAX_STEPS_PER_CYCLE:
-            with self._lock:
-                self._step()
-            steps += 1
-            if steps % _STEPS_BETWEEN_READS == 0:
-                self.receiver.receive_all()
+        gate = self.lockstep
+        links = [ep.link for ep in self._endpoints] if gate is not None else []
+        for link in links:  # in lockstep a cycle's messages go as one datagram per link (MavlinkLink.start_bundle)
+            link.start_bundle()
+        try:
+            while self.status.time_s + self.dt_s <= target_sim_s + 1e-9 and steps < _MAX_STEPS_PER_CYCLE:
+                if gate is not None and steps and self.status.time_s >= gate.limit_s(time.monotonic()) - 1e-9:
+                    break  # a grant arrived mid-cycle, at or behind the time already reached: hold here
+                with self._lock:
+                    self._step()
+                steps += 1
+                if steps % _STEPS_BETWEEN_READS == 0:
+                    self.receiver.receive_all()
+        finally:
+            for link in links:
+                link.flush_bundle()
+        if gate is not None and steps:
+            gate.passed(self.status.time_s, time.monotonic())  # after the flush: a woken loop finds the telemetry sent
 
     # --- simulation step -------------------------------------------------------------------
     def _step(self) -> None:

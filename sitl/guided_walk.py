@@ -65,7 +65,13 @@ class GuidedWalkConfig:
     # the world and the person (sitl.scenarios): "default" is the perfect walker among 6 obstacles per 100 m;
     # the others add an imperfect walker (speed changes, stops, drift) and their own obstacles or closure
     scenario: str = "default"
-    speedup: float = 2.0  # the mock's simulated time runs this many times faster than the wall clock
+    # lockstep (sitl.lockstep): the mock's time waits for the walk loop, so the loop never lags and speedup is a
+    # ceiling (the speed achieved is what the CPU allows); off: the mock runs free at speedup, a busy loop runs late
+    lockstep: bool = True
+    speedup: float = 10.0  # the mock's simulated time runs (at most, in lockstep) this many times faster than the wall clock
+    # in lockstep, a frame's decision comes this long after the frame whatever the CPU's load: the local planner's
+    # latency on the vehicle (detector, depth, masks and planner on an embedded GPU at 2 Hz)
+    perception_latency_s: float = 0.15
     instance: int = 0  # the mock's instance: its ports are PX4 SITL's for this instance (API 14540+N)
     seed: int = 0  # obstacles, the walker's imperfection, the mock's noise and wind
     connect_url: str | None = None  # an autopilot already running (real PX4 SITL): no mock, the wall clock
@@ -79,8 +85,10 @@ class GuidedWalkConfig:
     speech_wavs: bool = True  # with espeak-ng installed and out_dir set: one WAV per cue in out_dir/cues
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.speedup) and 0.5 <= self.speedup <= 20.0):
-            raise GuidedWalkError(f"speedup must be within [0.5, 20], got {self.speedup}")
+        if not (math.isfinite(self.speedup) and 0.5 <= self.speedup <= 50.0):
+            raise GuidedWalkError(f"speedup must be within [0.5, 50], got {self.speedup}")
+        if not (math.isfinite(self.perception_latency_s) and 0.0 <= self.perception_latency_s <= 1.0):
+            raise GuidedWalkError(f"perception_latency_s must be within [0, 1], got {self.perception_latency_s}")
         if not (0 <= self.instance <= 99):
             raise GuidedWalkError(f"instance must be within [0, 99], got {self.instance}")
         if self.scenario not in SCENARIO_NAMES:
@@ -99,6 +107,7 @@ class GuidedWalk:
         self.route: Route = self.planner.route(config.start, config.destination)
         self.truth = None
         self.vip = None
+        self.gate = None  # the lockstep gate of the last run (its stalls and the mock's waits, for the bench)
 
     def _path_ne(self, route: Route) -> np.ndarray:
         return np.asarray(self.frame.to_ned(route.latitudes_deg, route.longitudes_deg), float).reshape(-1, 3)[:, :2]
@@ -109,8 +118,9 @@ class GuidedWalk:
         from perception.local_planner import PlannerConfig
         from perception.pipeline import PerceptionPipeline, PipelineConfig
         from sitl import MockAutopilot, SitlConfig
+        from sitl.lockstep import LockstepGate
         from sitl.route_scene import RouteScene
-        from sitl.sim_clock import MockClock
+        from sitl.sim_clock import LockstepClock, MockClock
         from sitl.simulated_vip import SimulatedVip
         from sitl.synthetic_frames import SyntheticFrames
         from sitl.walk_truth import WalkTruth
@@ -118,16 +128,21 @@ class GuidedWalk:
         cfg = self.config
         camera = CameraModel()
         ap = None
+        gate = LockstepGate() if cfg.lockstep and cfg.connect_url is None else None
+        self.gate = gate
         if cfg.connect_url is None:
             ap = MockAutopilot(SitlConfig(instance=cfg.instance, speedup=cfg.speedup, seed=cfg.seed,
-                                          home=(cfg.start[0], cfg.start[1], cfg.ground_altitude_amsl_m)))
+                                          home=(cfg.start[0], cfg.start[1], cfg.ground_altitude_amsl_m)), lockstep=gate)
             try:
                 ap.start()
             except OSError as exc:
                 raise GuidedWalkError(f"cannot start the mock autopilot: {exc}") from None
-            url, clock = f"udpin://0.0.0.0:{14540 + cfg.instance}", MockClock(ap)
+            url = f"udpin://0.0.0.0:{14540 + cfg.instance}"
+            clock = LockstepClock(ap, gate) if gate is not None else MockClock(ap)
         else:
             url, clock = cfg.connect_url, WallClock()
+        # the walk loop leads the lockstep; the VIP and the truth live on the same time and only wait for it
+        others = clock.follower() if isinstance(clock, LockstepClock) else clock
         walk: GuidedWalkOnVehicle | None = None
 
         def drone_pose() -> tuple[np.ndarray, float] | None:
@@ -148,7 +163,7 @@ class GuidedWalk:
 
         port = cfg.vip_port or VIP_PORT_BASE + cfg.instance
         world = self.scenario
-        vip = SimulatedVip(self.frame, clock, self._path_ne(self.route), port, speed_m_s=cfg.vip.walking_speed_m_s,
+        vip = SimulatedVip(self.frame, others, self._path_ne(self.route), port, speed_m_s=cfg.vip.walking_speed_m_s,
                            imperfection=world.imperfection, seed=world.seed, vip=cfg.vip, fix_rate_hz=cfg.vip_fix_rate_hz,
                            walk_when=guiding, ground_altitude_amsl_m=cfg.ground_altitude_amsl_m)
         closures_ne = [tuple(float(v) for v in self.frame.to_ned(lat, lon)[:2]) for lat, lon in self.closures]
@@ -161,16 +176,18 @@ class GuidedWalk:
         if cfg.speech_wavs and speaker is not None and cfg.out_dir is not None:
             sinks.append(EspeakSink(speaker, wav_dir=Path(cfg.out_dir) / "cues"))
         # the way round is advised in time for the step aside, not only at the paper's d' (VipModel.avoidance_distance_m)
-        planner = PlannerConfig(vip=cfg.vip, avoid_within_m=cfg.vip.avoidance_distance_m())
+        planner = PlannerConfig(vip=cfg.vip, avoid_within_m=cfg.vip.avoidance_distance_m(),
+                                decision_period_s=1.0 / cfg.perception_rate_hz)
         pipeline = PerceptionPipeline(PipelineConfig(tracker="none", planner=planner), camera=camera)
         # A little inside flightstack's default speed fence (5 m/s), so the stream never hits it.
         follower = FollowerConfig(camera=camera, vip=cfg.vip, max_speed_xy_m_s=4.0)
         guide = GuideConfig(destination=cfg.destination, start=cfg.start, out_dir=Path(cfg.out_dir) if cfg.out_dir else None,
-                            max_duration_s=cfg.max_walk_s, perception_rate_hz=cfg.perception_rate_hz, save_frames=cfg.save_frames)
+                            max_duration_s=cfg.max_walk_s, perception_rate_hz=cfg.perception_rate_hz, save_frames=cfg.save_frames,
+                            perception_latency_s=cfg.perception_latency_s if gate is not None else None)
         walk = GuidedWalkOnVehicle(guide, vehicle_url=url, vip_url=f"udpin://0.0.0.0:{port}", cues=CueFanout(sinks),
                                    say=say, clock=clock, frames=frames, pipeline=pipeline, route_listener=vip, truth=truth,
                                    follower_config=follower)
-        background = [asyncio.ensure_future(vip.run()), asyncio.ensure_future(truth.run(clock))]
+        background = [asyncio.ensure_future(vip.run()), asyncio.ensure_future(truth.run(others))]
         if progress is not None:
             background.append(asyncio.ensure_future(self._report_progress(vip, progress)))
         try:
@@ -183,6 +200,8 @@ class GuidedWalk:
             await asyncio.gather(*background, return_exceptions=True)
             if ap is not None:
                 ap.stop()
+            if gate is not None:
+                gate.close()
         if cfg.out_dir is not None:
             self._write_pictures(report, Path(cfg.out_dir))
         return report

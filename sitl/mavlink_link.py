@@ -36,6 +36,10 @@ class LinkStats:
     dropped_out: int = 0
 
 
+#: a bundle's datagram stays below a 1,500-byte Ethernet MTU (IP and UDP headers included)
+BUNDLE_MAX_BYTES = 1400
+
+
 class _DatagramSink:
     """File-like object pymavlink writes packed messages into."""
 
@@ -82,6 +86,7 @@ class MavlinkLink:
         self._delayed_in: list[tuple[float, int, bytes, tuple[str, int]]] = []
         self._counter = itertools.count()
         self.last_partner_heartbeat_wall_s: float | None = None
+        self._bundle: bytearray | None = None  # set: messages are gathered into one datagram (start_bundle)
 
     def fileno(self) -> int:
         return self._sock.fileno()
@@ -109,7 +114,31 @@ class MavlinkLink:
         if delay > 0.0:
             heapq.heappush(self._delayed_out, (time.monotonic() + delay, next(self._counter), data, self.remote))
             return
+        if self._bundle is not None:
+            if len(self._bundle) + len(data) > BUNDLE_MAX_BYTES:
+                self.flush_bundle()
+                self._bundle = bytearray()
+            self._bundle += data
+            return
         self._sendto(data, self.remote)
+
+    def start_bundle(self) -> None:
+        """Gather what is sent from now on into datagrams of up to BUNDLE_MAX_BYTES, until :meth:`flush_bundle`.
+
+        Why: every ``sendto`` releases and re-takes the GIL, and a thread that waits to take it
+        back behind a busy one (the walk's MPC, the synthetic camera) loses up to the interpreter's
+        switch interval each time; the mock sends ~800 messages per simulated second.  MAVLink over
+        UDP is parsed as a byte stream per datagram (MAVSDK, pymavlink and QGroundControl read
+        several messages from one), so the bundle changes the framing only, not what arrives.
+        """
+        if self._bundle is None:
+            self._bundle = bytearray()
+
+    def flush_bundle(self) -> None:
+        """Send what was gathered (one datagram) and stop gathering."""
+        bundle, self._bundle = self._bundle, None
+        if bundle:
+            self._sendto(bytes(bundle), self.remote)
 
     def _sendto(self, data: bytes, addr: tuple[str, int]) -> None:
         try:

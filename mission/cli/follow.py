@@ -149,12 +149,13 @@ async def _follow(args: argparse.Namespace) -> int:
         VIP_LOST,
         Follower,
         FollowerConfig,
-        VehicleKinematics,
     )
     from flightstack import FlightstackError, Vehicle
     from flightstack.follow_me_peer import FOLLOW, HOLD, FollowMePeerConfig
     from flightstack.follow_target import FollowTargetReceiver
     from flightstack.local_frame import LocalFrame
+    from mission.follow_stream import FollowStream
+    from mission.ports import WallClock
     from mission.safe_exit import leave_holding
 
     stop = asyncio.Event()
@@ -208,24 +209,16 @@ async def _follow(args: argparse.Namespace) -> int:
                                            max_tangential_speed_m_s=cfg.max_speed_xy_m_s)
             print(f"following at {follower.target_distance_m:.2f} m, {target_h:.2f} m high (above {ground_from}, local "
                   f"down {ground_down:+.2f} m), angle {args.angle_deg:g} deg", flush=True)
-            t0 = time.monotonic()
+            clock = WallClock()
+            stream = FollowStream(follower, frame, clock)  # the guided walk's tick too
             lost_since = None
             resume_pending = False  # the sender asked to follow again: resume at its next fix
-
-            def feed(fixes) -> None:
-                for fx in fixes:
-                    ned = frame.to_ned(fx.latitude_deg, fx.longitude_deg)
-                    ned = np.array([float(ned[0]), float(ned[1]), ground_down])
-                    vel = None if fx.velocity_ned_m_s is None else np.array([fx.velocity_ned_m_s[0], fx.velocity_ned_m_s[1], 0.0])
-                    # no std: FOLLOW_TARGET's position_cov is rarely filled in; the estimator measures the noise
-                    follower.observe_vip(fx.received_monotonic_s - t0, ned, vel, None)
-
-            feed(pending)
+            stream.observe(pending, ground_down, clock.now())
             async with vehicle.offboard() as session:
-                next_tick = time.monotonic()
+                tick = 0
+                t_start = clock.now()
                 while not stop.is_set():
-                    now = time.monotonic()
-                    t = now - t0
+                    t = clock.now()
                     for request in receiver.peer.take_requests():
                         if request == HOLD and follower.state != STOP:
                             print(f"Hold requested by the target's sender at {t:.1f} s: holding position", flush=True)
@@ -238,19 +231,13 @@ async def _follow(args: argparse.Namespace) -> int:
                         print(f"Follow-Me requested by the target's sender: following again at {t:.1f} s", flush=True)
                         follower.resume(t)
                         resume_pending = False
-                    feed(fixes)
+                    stream.observe(fixes, ground_down, t)
                     s = vehicle.state()
                     receiver.peer.armed = s.armed
-                    # stamped when the position arrived (the follower allows for its age)
-                    t_pos = s.position_stamp_s - t0 if math.isfinite(s.position_stamp_s) else t
-                    kin = VehicleKinematics(t_pos, np.array(s.position_ned_m, float), np.array(s.velocity_ned_m_s, float),
-                                            float(s.yaw_rad))
-                    sp = follower.step(t, kin)
-                    await session.set(position_ned_m=tuple(sp.position_ned_m), velocity_ned_m_s=tuple(sp.velocity_ned_m_s),
-                                      acceleration_ned_m_s2=tuple(sp.acceleration_ned_m_s2),
-                                      yaw_rad=follower.yaw_setpoint_without_rate(sp))
+                    sent = await stream.send(session, s, t)
                     est = follower.estimator.estimate(t)
-                    if est is not None and np.all(np.isfinite(kin.position_ned_m)):
+                    if est is not None and sent is not None:
+                        sp, kin = sent
                         rows.append((t, kin.position_ned_m.copy(), kin.yaw_rad, sp.velocity_ned_m_s.copy(),
                                      est.position_ned_m.copy(), est.heading_rad, follower.state != STOP))
                     if follower.state == VIP_LOST:
@@ -263,8 +250,8 @@ async def _follow(args: argparse.Namespace) -> int:
                     if args.duration_s is not None and t >= args.duration_s:
                         reason = "duration reached"
                         break
-                    next_tick += 0.02
-                    await asyncio.sleep(max(0.0, next_tick - time.monotonic()))
+                    tick += 1
+                    await clock.sleep_until(t_start + tick / follower.config.setpoint_rate_hz)
             receiver.peer.show_hold()
             print(f"Hold: {reason}", flush=True)
             for e in follower.events:

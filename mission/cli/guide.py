@@ -5,9 +5,11 @@ takes off, finds them, keeps them in view from behind and guides them along the
 OpenStreetMap route to ``--to`` with spoken cues, then lands.  Pre-flight: the
 vehicle healthy (GPS, home, armable), a battery for the walk, the VIP near
 ``--from`` if given, a route on the map; a geofence round the route (ours on
-every setpoint, PX4's GF_* set a little outside it).  Ctrl-C: Hold, then Land;
-a second Ctrl-C ends at once, leaving the vehicle in Hold.  The report folder
-is the same as ``buddydrone simulate``'s (walk.json, walk.png).
+every setpoint, PX4's GF_* set a little outside it).  With ``--camera`` the
+paper's local planner looks through a real camera (:mod:`mission.camera_source`)
+and warns of obstacles; without one the walk is guided by GPS alone.  Ctrl-C:
+Hold, then Land; a second Ctrl-C ends at once, leaving the vehicle in Hold.  The
+report folder is the same as ``buddydrone simulate``'s (walk.json, walk.png).
 """
 
 from __future__ import annotations
@@ -16,8 +18,14 @@ import argparse
 import asyncio
 import signal
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from mission.cli import UserError
+
+if TYPE_CHECKING:
+    from mission.camera_source import OpenCvCamera
+    from mission.guide import GuideConfig, GuideReport
+    from perception.pipeline import PerceptionPipeline
 
 __all__ = ["add_arguments", "run"]
 
@@ -31,7 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where the VIP starts (checked against their first fix); default: their first fix")
     parser.add_argument("--vip", default="udpin://0.0.0.0:14560", help="where the VIP's FOLLOW_TARGET arrives (default udpin://0.0.0.0:14560)")
     parser.add_argument("--camera", default=None, metavar="SOURCE",
-                        help="camera for the local planner (not wired yet: the walk is guided by GPS alone and says so)")
+                        help="camera for the local planner: a device index (0), a video file or a stream URL (rtsp://, http://, udp://); "
+                             "its intrinsics and mount are perception.camera.CameraModel's defaults (69 deg wide, 30 deg down); "
+                             "default: none, the walk is guided by GPS alone and says so")
     parser.add_argument("--map", dest="map_path", default=None, metavar="FILE.osm", help="OSM XML extract (default: the bundled Aberdeen map)")
     parser.add_argument("--out", type=Path, default=Path("buddydrone-guide"), help="report folder (default buddydrone-guide)")
     parser.add_argument("--speak", action="store_true", help="say the cues aloud with espeak-ng (when installed)")
@@ -51,25 +61,55 @@ def run(args: argparse.Namespace) -> int:
         to_pymavlink_url(args.vip)
     except (ValueError, FlightstackError) as exc:
         raise UserError(str(exc), 2) from None
-    if args.camera is not None:
-        print("buddydrone guide: --camera is not wired to the local planner yet; guiding by GPS alone", flush=True)
     try:
         config = GuideConfig(destination=args.destination, start=args.start, map_path=args.map_path, out_dir=args.out,
                              first_fix_timeout_s=args.first_fix_timeout_s, max_duration_s=args.max_duration_s)
     except GuideError as exc:
         raise UserError(str(exc), 2) from None
+    frames, pipeline = _open_camera(args.camera) if args.camera is not None else (None, None)  # before any vehicle is touched
     route_mavsdk_logs()
     try:
-        report = asyncio.run(_guide(args, config))
+        report = asyncio.run(_guide(args, config, frames, pipeline))
     except GuideError as exc:
         raise UserError(str(exc), 4) from None
     except FlightstackError as exc:  # the vehicle was left holding or landed (mission.safe_exit said which)
         raise UserError(f"flight stack: {exc}", 5) from None
+    finally:
+        if frames is not None:
+            frames.close()
     print(f"report: {args.out / 'walk.json'}, map: {args.out / 'walk.png'}")
     return 0 if report.arrived else 1
 
 
-async def _guide(args: argparse.Namespace, config):
+def _open_camera(source: str) -> tuple[OpenCvCamera, PerceptionPipeline]:
+    """The camera and the local planner behind it, as ``buddydrone simulate`` builds them, with backends for real images."""
+    from mission.camera_source import CameraError, OpenCvCamera
+    from perception.camera import CameraModel
+    from perception.detectors.base import ModelFileMissing
+    from perception.local_planner import PlannerConfig
+    from perception.pipeline import PerceptionPipeline, PipelineConfig
+    from perception.vip_model import VipModel
+
+    vip = VipModel()
+    # the way round is advised in time for the step aside, not only at the paper's d' (VipModel.avoidance_distance_m);
+    # real images: the bundled detector and ground-plane depth (the simulator's ground-truth backends need its frames)
+    config = PipelineConfig(detector="yolo-fastest-xl", depth="ground-plane", segmentation="none", tracker="none",
+                            planner=PlannerConfig(vip=vip, avoid_within_m=vip.avoidance_distance_m()))
+    try:
+        pipeline = PerceptionPipeline(config, camera=CameraModel())
+    except ModelFileMissing as exc:
+        raise UserError(f"--camera: {exc}", 3) from None
+    except RuntimeError as exc:  # an OpenCV without the darknet reader (5.x)
+        raise UserError(f"--camera: the local planner cannot start: {exc}", 2) from None
+    try:
+        frames = OpenCvCamera(source)
+    except CameraError as exc:
+        raise UserError(str(exc), 2) from None
+    return frames, pipeline
+
+
+async def _guide(args: argparse.Namespace, config: GuideConfig, frames: OpenCvCamera | None = None,
+                 pipeline: PerceptionPipeline | None = None) -> GuideReport:
     from mission.cue_sinks import CueFanout, EspeakSink, LogSink, RecordingSink, espeak_available
     from mission.guide import GuidedWalkOnVehicle
 
@@ -98,7 +138,7 @@ async def _guide(args: argparse.Namespace, config):
         else:
             sinks.append(EspeakSink(speaker))
     fanout = CueFanout(sinks)
-    walk = GuidedWalkOnVehicle(config, vehicle_url=args.connect, vip_url=args.vip, cues=fanout)
+    walk = GuidedWalkOnVehicle(config, vehicle_url=args.connect, vip_url=args.vip, cues=fanout, frames=frames, pipeline=pipeline)
     walk_task = asyncio.ensure_future(walk.run(abort))
     try:
         return await walk_task

@@ -32,8 +32,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "default route: re-plan), random (a seeded mix); all but default walk imperfectly (default: %(default)s)")
     parser.add_argument("--block", type=_lat_lon, action="append", default=[], metavar="LAT,LON",
                         help="a closure on the way (barriers the camera sees; the drone re-plans); repeatable")
-    parser.add_argument("--speedup", type=float, default=2.0,
-                        help="the mock's simulated time runs K times faster (default 2; walk.json's timing.loop_lateness says whether the loop kept up)")
+    parser.add_argument("--speedup", type=float, default=10.0,
+                        help="the most the mock's simulated time may run faster than real time (default %(default)g); in lockstep "
+                             "(the default) it waits for the walk loop, so the speed reached is what the CPU allows "
+                             "(walk.json's timing.sim_time_factor) and the loop never lags")
+    parser.add_argument("--no-lockstep", dest="lockstep", action="store_false",
+                        help="let the mock run free at --speedup (a busy loop then runs late: timing.loop_lateness)")
     parser.add_argument("--walking-speed", type=float, default=VipModel().walking_speed_m_s,
                         help="the VIP's walking speed, m/s: the simulated walker, the band's look-ahead and the planner's danger zone (default %(default)g)")
     parser.add_argument("--seed", type=int, default=0, help="seed for obstacles, noise and wind")
@@ -60,14 +64,15 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(str(exc), 2) from None
     try:
         config = GuidedWalkConfig(start=args.start, destination=args.destination, closures=tuple(args.block),
-                                  vip=VipModel(walking_speed_m_s=args.walking_speed), speedup=args.speedup, seed=args.seed,
+                                  vip=VipModel(walking_speed_m_s=args.walking_speed), speedup=args.speedup, lockstep=args.lockstep, seed=args.seed,
                                   instance=args.instance, out_dir=args.out, connect_url=args.connect, scenario=args.scenario)
         walk = GuidedWalk(config)
     except (MissionError, ValueError) as exc:
         raise UserError(str(exc), 4 if "route" in str(exc).lower() else 2) from None
     world = walk.scenario
     print(f"scenario {world.name}: {world.description}" if world.description else f"scenario {world.name}")
-    where = f"the autopilot at {args.connect} (real time)" if args.connect else f"mock PX4 on udp 14540+{config.instance}, speedup {config.speedup:g}"
+    pace = f"lockstep, at most {config.speedup:g}x" if config.lockstep else f"speedup {config.speedup:g}"
+    where = f"the autopilot at {args.connect} (real time)" if args.connect else f"mock PX4 on udp 14540+{config.instance}, {pace}"
     print(f"buddydrone simulate: {walk.route.length_m:.0f} m walk on the embedded map (© OpenStreetMap contributors); {where}")
     from flightstack.mavsdk_logs import route_mavsdk_logs
 

@@ -4,6 +4,7 @@ phone walks the route sending FOLLOW_TARGET; PX4 takes off, follows in OFFBOARD,
 from __future__ import annotations
 
 import json
+import time
 
 from flightstack.px4_modes import Px4Mode
 from mission.cli import main
@@ -34,6 +35,11 @@ def test_guide_walks_the_vip_to_the_destination_on_real_px4(px4_factory, tmp_pat
     assert report["fence"]["px4_state"] == "set"  # PX4's own GF_* accepted the corridor
     assert report["in_band_share"] > 0.9, report["in_band_share"]
     assert report["walked_m"] > 80.0
+    # landed and disarmed by PX4 at the destination; the ground station learns it from PX4's 1 Hz HEARTBEAT,
+    # which may come up to a second (1.5 s at SITL's 0.7x here) after MAVSDK's telemetry ended the walk
+    deadline = time.monotonic() + 3.0
+    while gcs.snapshot().armed and time.monotonic() < deadline:
+        time.sleep(0.1)
     seen = gcs.snapshot()
-    assert not seen.armed  # landed and disarmed by PX4 at the destination
+    assert not seen.armed, seen
     assert gcs.messages("STATUSTEXT")  # the ground station heard PX4 throughout

@@ -1,0 +1,47 @@
+"""The offboard loop's tick shared by ``follow`` and the guided walk (mission.follow_stream), with the real follower."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from controllers.follower import Follower, FollowerConfig
+from flightstack.follow_target import TargetFix
+from flightstack.local_frame import LocalFrame
+from flightstack.state import VehicleState
+from mission.follow_stream import FollowStream
+from mission.ports import WallClock
+
+HOME = (57.147814, -2.102293, 60.0)
+
+
+@pytest.fixture(scope="module")
+def follower() -> Follower:
+    return Follower(FollowerConfig())
+
+
+def test_fixes_enter_the_local_frame_on_the_take_off_ground_and_never_in_the_future(follower):
+    frame, clock = LocalFrame(*HOME), WallClock()
+    stream = FollowStream(follower, frame, clock)
+    lat, lon, _ = frame.to_global(np.array([10.0, -4.0, 0.0]))
+    now = clock.now()
+    later = time.monotonic() + 5.0  # a sender's clock ahead of ours: the fix is stamped now, not in 5 s
+    fixes = [TargetFix(later, float(lat), float(lon), 61.0, (1.0, 0.5, 0.0)),
+             TargetFix(time.monotonic(), math.nan, float(lon), 61.0, None)]  # garbled: skipped, not fed
+    fed = stream.observe(fixes, ground_down_m=0.7, now_s=now)
+    assert len(fed) == 1
+    assert fed[0].time_s <= now
+    assert np.allclose(fed[0].position_ned_m, [10.0, -4.0, 0.7], atol=1e-3)  # on the ground the drone took off from
+
+
+def test_no_finite_estimate_gives_no_kinematics(follower):
+    stream = FollowStream(follower, LocalFrame(*HOME), WallClock())
+    assert stream.kinematics(VehicleState(), now_s=1.0) is None  # NaN position: nothing is stepped or sent
+    state = VehicleState(position_ned_m=(1.0, 2.0, -5.0), velocity_ned_m_s=(0.0, 0.0, 0.0), yaw_rad=0.3,
+                         position_stamp_s=time.monotonic() - 0.2)
+    kin = stream.kinematics(state, now_s=stream.clock.now())
+    assert kin is not None and kin.time_s < stream.clock.now()  # stamped when the position arrived
+    assert np.allclose(kin.position_ned_m, [1.0, 2.0, -5.0])
