@@ -28,7 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mission.errors import MissionError
+from mission.errors import CameraError
 
 __all__ = ["CameraError", "OpenCvCamera"]
 
@@ -38,10 +38,6 @@ log = logging.getLogger("mission.camera_source")
 MAX_FRAME_AGE_S = 1.0
 _URL = re.compile(r"^[a-zA-Z][a-zA-Z0-9+.-]*://")
 _FILE_FPS_FALLBACK = 25.0  # a file that states no rate (some GIFs, raw streams): PAL's
-
-
-class CameraError(MissionError, ValueError):
-    """The camera cannot be opened or gives no frame: the message names the source and why."""
 
 
 class OpenCvCamera:

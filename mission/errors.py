@@ -27,3 +27,7 @@ class PointOffMapError(MissionError):
 
 class NoRouteError(MissionError):
     """Start and destination are on the map, but no walkable path joins them (blocked or disconnected)."""
+
+
+class CameraError(MissionError, ValueError):
+    """The camera cannot be opened or gives no frame (mission.camera_source): the message names the source and why."""

@@ -83,16 +83,27 @@ class PlannerConfig:
         if self.avoid_within_m is not None and not (math.isfinite(self.avoid_within_m) and self.avoid_within_m > 0):
             raise ValueError(f"avoid_within_m must be positive and finite (or None: the paper's d'), got {self.avoid_within_m}")
 
+    @classmethod
+    def for_guided_walk(cls, vip: VipModel, decision_rate_hz: float) -> PlannerConfig:
+        """The guided walk's planner (``buddydrone guide --camera`` and ``simulate`` alike): the way round
+        advised in time for the step aside (:meth:`VipModel.avoidance_distance_m`), deciding ``decision_rate_hz``."""
+        return cls(vip=vip, avoid_within_m=vip.avoidance_distance_m(), decision_period_s=1.0 / decision_rate_hz)
+
+    @property
+    def _decision_walk_m(self) -> float:
+        """How far the VIP walks between two decisions, metres (0 when every frame decides)."""
+        return self.vip.walking_speed_m_s * self.decision_period_s
+
     @property
     def danger_distance_m(self) -> float:
         """d' + d_buffer (paper Eq. 2) at the VIP's nominal speed, plus one decision period's walk, metres."""
-        return self.vip.lookahead_m() + self.vip.walking_speed_m_s * self.decision_period_s
+        return self.vip.lookahead_m() + self._decision_walk_m
 
     @property
     def avoid_distance_m(self) -> float:
         """Algorithm 2's strip ahead: ``avoid_within_m`` (or the paper's d' + d_buffer), plus one decision period's walk."""
         base = self.vip.lookahead_m() if self.avoid_within_m is None else self.avoid_within_m
-        return base + self.vip.walking_speed_m_s * self.decision_period_s
+        return base + self._decision_walk_m
 
     @property
     def warning_distance_m(self) -> float:

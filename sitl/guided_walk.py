@@ -175,9 +175,7 @@ class GuidedWalk:
         speaker = espeak_available()
         if cfg.speech_wavs and speaker is not None and cfg.out_dir is not None:
             sinks.append(EspeakSink(speaker, wav_dir=Path(cfg.out_dir) / "cues"))
-        # the way round is advised in time for the step aside, not only at the paper's d' (VipModel.avoidance_distance_m)
-        planner = PlannerConfig(vip=cfg.vip, avoid_within_m=cfg.vip.avoidance_distance_m(),
-                                decision_period_s=1.0 / cfg.perception_rate_hz)
+        planner = PlannerConfig.for_guided_walk(cfg.vip, cfg.perception_rate_hz)
         pipeline = PerceptionPipeline(PipelineConfig(tracker="none", planner=planner), camera=camera)
         # A little inside flightstack's default speed fence (5 m/s), so the stream never hits it.
         follower = FollowerConfig(camera=camera, vip=cfg.vip, max_speed_xy_m_s=4.0)

@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
                              first_fix_timeout_s=args.first_fix_timeout_s, max_duration_s=args.max_duration_s)
     except GuideError as exc:
         raise UserError(str(exc), 2) from None
-    frames, pipeline = _open_camera(args.camera) if args.camera is not None else (None, None)  # before any vehicle is touched
+    frames, pipeline = _open_camera(args.camera, config.perception_rate_hz) if args.camera is not None else (None, None)  # before any vehicle is touched
     route_mavsdk_logs()
     try:
         report = asyncio.run(_guide(args, config, frames, pipeline))
@@ -81,9 +81,10 @@ def run(args: argparse.Namespace) -> int:
     return 0 if report.arrived else 1
 
 
-def _open_camera(source: str) -> tuple[OpenCvCamera, PerceptionPipeline]:
+def _open_camera(source: str, perception_rate_hz: float) -> tuple[OpenCvCamera, PerceptionPipeline]:
     """The camera and the local planner behind it, as ``buddydrone simulate`` builds them, with backends for real images."""
-    from mission.camera_source import CameraError, OpenCvCamera
+    from mission.camera_source import OpenCvCamera
+    from mission.errors import CameraError
     from perception.camera import CameraModel
     from perception.detectors.base import ModelFileMissing
     from perception.local_planner import PlannerConfig
@@ -91,10 +92,9 @@ def _open_camera(source: str) -> tuple[OpenCvCamera, PerceptionPipeline]:
     from perception.vip_model import VipModel
 
     vip = VipModel()
-    # the way round is advised in time for the step aside, not only at the paper's d' (VipModel.avoidance_distance_m);
     # real images: the bundled detector and ground-plane depth (the simulator's ground-truth backends need its frames)
     config = PipelineConfig(detector="yolo-fastest-xl", depth="ground-plane", segmentation="none", tracker="none",
-                            planner=PlannerConfig(vip=vip, avoid_within_m=vip.avoidance_distance_m()))
+                            planner=PlannerConfig.for_guided_walk(vip, perception_rate_hz))
     try:
         pipeline = PerceptionPipeline(config, camera=CameraModel())
     except ModelFileMissing as exc:

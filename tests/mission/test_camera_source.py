@@ -181,7 +181,7 @@ def test_guide_refuses_a_missing_camera_in_one_line_before_any_vehicle(tmp_path,
 def test_the_guides_local_planner_decides_on_a_frame_from_the_camera(street_video):
     from mission.cli.guide import _open_camera
 
-    camera, pipeline = _open_camera(str(street_video))
+    camera, pipeline = _open_camera(str(street_video), perception_rate_hz=2.0)  # GuideConfig's default
     try:
         image = camera.capture(0.0)
         result = pipeline.process(image, drone_position_ned_m=np.array([0.0, 0.0, -3.5]), drone_yaw_rad=0.0, time_s=0.0)
