@@ -32,8 +32,8 @@ Requirements (rows of the band, names used in reports):
     the point ``body_fraction`` (2/3) of the VIP's height down from the head
     (Δ = h' + 2/3 h'', x = d) above the bottom edge.
 ``far_ground_below_top_edge``
-    the ground ``d' + d_buffer`` ahead of the VIP (eq. 2; Δ = h, x = d + d' + d_buffer)
-    below the top edge.
+    the ground ``d' + d_buffer`` ahead of the front of the VIP's body (eq. 2 plus the body's depth,
+    ``VipModel.view_ahead_m``; Δ = h, x = d + view ahead) below the top edge.
 ``near_ground_above_bottom_edge``
     the ground ``near_ground_ahead_m`` ahead of the VIP (where the next steps
     land) above the bottom edge.
@@ -242,7 +242,7 @@ def derive_band(
     cos_t, sin_t = math.cos(math.radians(camera.pitch_down_deg)), math.sin(math.radians(camera.pitch_down_deg))
     o_fwd, _o_right, o_down = camera.offset_body_m
     hh = vip.height_m
-    look = vip.lookahead_m(walking_speed_m_s)
+    look = vip.view_ahead_m(walking_speed_m_s)
     near = config.near_ground_ahead_m
     half_w = vip.required_width_m / 2.0 + config.view_side_margin_m
 

@@ -17,6 +17,7 @@ simulated time in the tests exactly as on the drone.
 from __future__ import annotations
 
 import enum
+import itertools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ from typing import Protocol
 
 from perception.types import Level, LocalDecision, ObstacleAssessment
 
-__all__ = ["CuePriority", "CueScheduler", "RouteCueLike", "RouteFeature", "RouteProgressLike", "SpokenCue", "by_priority"]
+__all__ = ["CuePriority", "CueScheduler", "RouteCueLike", "RouteFeatureLike", "RouteProgressLike", "SpokenCue", "by_priority"]
 
 
 class CuePriority(enum.IntEnum):
@@ -50,16 +51,25 @@ class SpokenCue:
             raise ValueError("a spoken cue needs text")
 
 
-@dataclass(frozen=True)
-class RouteFeature:
-    """Something on the route the VIP must know about before reaching it: steps, a crossing, a kerb.
+class RouteFeatureLike(Protocol):
+    """What the scheduler reads of something on the route the VIP must know about before reaching it: steps,
+    a crossing, a kerb (:class:`mission.route_features.RouteFeature` has it; a protocol for the reason
+    :class:`RouteProgressLike` is one).
 
-    ``along_m`` is measured along the route like :attr:`mission.cues.Cue.along_m`;
-    ``kind`` is what it is called in the cue ("steps", "crossing", "kerb").
+    ``along_m`` is measured along the route like :attr:`mission.cues.Cue.along_m`; ``text(distance)`` is the
+    first announcement ("Steps down in 10 m, 12 steps"; "... ahead" without a distance), ``final_text()`` the
+    second, just before it ("Steps down now"; None: announced once).
     """
 
-    along_m: float
-    kind: str
+    @property
+    def along_m(self) -> float: ...
+
+    @property
+    def kind(self) -> str: ...
+
+    def text(self, distance_m: float | None = None) -> str: ...
+
+    def final_text(self) -> str | None: ...
 
 
 class RouteCueLike(Protocol):
@@ -109,11 +119,18 @@ class _Said:
     advice: str | None
     said_s: float
     seen_s: float
+    ground_ne_m: tuple[float, float] | None = None  # where it was last seen (untracked obstacles: its identity)
 
 
 def _finite(*values: float) -> bool:
     return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
 
+
+#: Without a tracker an obstacle is told apart by where it stands: seen again within this of where it was last
+#: seen, it is the same one.  A walker moves 0.7 m between two decisions at 2 Hz and the nearest part of a body
+#: shifts by its width; two people standing in a queue are about 1 m apart.  By kind alone, a crowd was one
+#: "person": after "Stop! Person 1.1 m ahead" the next person was not news for 10 s and was walked into.
+SAME_OBSTACLE_M = 1.0
 
 #: "straight" with the way's gap this far off the VIP's line (0.1 rad: 0.4 m at 4 m) is said as "slightly left/right":
 #: the centre partition is wide at a distance, and its free gap may pass beside what stands on the line
@@ -146,13 +163,18 @@ class CueScheduler:
     left onto ...") and announced again ("Turn left onto ..."); ``closer_by_m``,
     how much nearer a hazard must be to be news; ``repeat_s``, after how long
     an unchanged hazard is said again; ``forget_s``, how long a hazard may go
-    unseen before it counts as gone (seen again later: announced again).
+    unseen before it counts as gone (seen again later: announced again);
+    ``warning_gap_s``, how long a warning that asks nothing new waits after
+    the last hazard cue (0: never).
     """
 
-    def __init__(self, *, lead_m: float, final_m: float, closer_by_m: float, repeat_s: float, forget_s: float) -> None:
+    def __init__(self, *, lead_m: float, final_m: float, closer_by_m: float, repeat_s: float, forget_s: float,
+                 warning_gap_s: float = 0.0) -> None:
         for name, value in (("lead_m", lead_m), ("final_m", final_m), ("closer_by_m", closer_by_m), ("repeat_s", repeat_s), ("forget_s", forget_s)):
             if not (_finite(value) and value > 0):
                 raise ValueError(f"CueScheduler {name} must be positive and finite, got {value!r}")
+        if not (_finite(warning_gap_s) and warning_gap_s >= 0):
+            raise ValueError(f"CueScheduler warning_gap_s must be finite and >= 0, got {warning_gap_s!r}")
         if final_m >= lead_m:
             raise ValueError(f"final_m ({final_m}) must be below lead_m ({lead_m})")
         self.lead_m = lead_m
@@ -160,9 +182,12 @@ class CueScheduler:
         self.closer_by_m = closer_by_m
         self.repeat_s = repeat_s
         self.forget_s = forget_s
+        self.warning_gap_s = warning_gap_s
+        self._last_hazard: tuple[float, str | None] = (-math.inf, None)  # when the last hazard cue was said, its advice
         self._once: set[str] = set()
         self._route_said: set[str] = set()
         self._hazards: dict[str, _Said] = {}
+        self._untracked = itertools.count(1)  # names for untracked obstacles not said before
 
     # --- one-off and state messages ---------------------------------------------------------
     def say(self, time_s: float, key: str, text: str, priority: CuePriority) -> SpokenCue:
@@ -181,7 +206,7 @@ class CueScheduler:
         """A new route: its cues are new, even those at the same place as the old route's."""
         self._route_said.clear()
 
-    def route_cues(self, time_s: float, progress: RouteProgressLike | None, features: Sequence[RouteFeature] = ()) -> list[SpokenCue]:
+    def route_cues(self, time_s: float, progress: RouteProgressLike | None, features: Sequence[RouteFeatureLike] = ()) -> list[SpokenCue]:
         """The next turn and the route features ahead, each at ``lead_m`` and again at ``final_m``.
 
         "head <compass> on <street>" is said once (the start); the route's own
@@ -209,22 +234,16 @@ class CueScheduler:
             if not _finite(ahead) or ahead < 0.0:
                 continue
             key = f"feature:{feature.kind}:{feature.along_m:.1f}"
-            name = feature.kind[:1].upper() + feature.kind[1:]
-            # the feature's own words when it has them (mission.route_features: "Steps down in 10 m, 12 steps")
-            spoken = getattr(feature, "text", None)
-            final = getattr(feature, "final_text", None)
             if ahead <= self.final_m:
                 first_seen_here = key + ":lead" not in self._route_said
                 self._route_said.add(key + ":lead")
-                if callable(final) and not first_seen_here:
-                    text = final()  # steps: "Steps down now"; a crossing or kerb was said once, at the lead distance
-                else:
-                    text = spoken(None) if callable(spoken) else f"{name} ahead"
+                # steps: "Steps down now"; a crossing or kerb was said once, at the lead distance (final_text None);
+                # first seen this close (just after a re-route): the first announcement, "Steps ahead"
+                text = feature.text(None) if first_seen_here else feature.final_text()
                 if text is not None:
                     out += self._route_once(time_s, key + ":final", f"{text}.", CuePriority.WARNING)
             elif ahead <= self.lead_m:
-                text = spoken(ahead) if callable(spoken) else f"{name} in {ahead:.0f} m"
-                out += self._route_once(time_s, key + ":lead", f"{text}.", CuePriority.WARNING)
+                out += self._route_once(time_s, key + ":lead", f"{feature.text(ahead)}.", CuePriority.WARNING)
         return out
 
     def _route_once(self, time_s: float, key: str, text: str, priority: CuePriority) -> list[SpokenCue]:
@@ -240,20 +259,23 @@ class CueScheduler:
         News: an object not said before (or gone for ``forget_s``), another way
         round it (the planner's heading changed), a higher level (warning ->
         danger), ``closer_by_m`` nearer than when last said, or ``repeat_s``
-        since it was last said.  One obstacle per decision: a list of every car
+        since it was last said.  A warning that asks for nothing new (the way
+        round as in the last hazard cue) waits ``warning_gap_s`` after that cue.  One obstacle per decision: a list of every car
         in view is more than anyone can act on in the time there is.
         """
         self._forget(time_s)
         out: list[SpokenCue] = []
         advice = _advice(decision)
         urgent = [o for o in decision.obstacles if o.level in (Level.DANGER, Level.WARNING) and _finite(o.distance_m)]
-        for o in urgent:  # every urgent obstacle in view stays "seen", said or not
-            said = self._hazards.get(self._identity(o))
+        keys = [self._identity(o) for o in urgent]  # all matched before any moves: two people never swap names
+        for key, o in zip(keys, urgent):  # every urgent obstacle in view stays "seen", said or not
+            said = self._hazards.get(key)
             if said is not None:
                 said.seen_s = time_s
+                said.ground_ne_m = o.ground_ne_m if o.ground_ne_m is not None else said.ground_ne_m
         if urgent:
-            worst = max(urgent, key=lambda o: (_LEVEL_RANK[o.level], -o.distance_m))
-            cue = self._hazard(time_s, worst, advice)
+            worst = max(range(len(urgent)), key=lambda i: (_LEVEL_RANK[urgent[i].level], -urgent[i].distance_m))
+            cue = self._hazard(time_s, keys[worst], urgent[worst], advice)
             if cue is not None:
                 out.append(cue)
         for edge in decision.road_edges:
@@ -269,21 +291,38 @@ class CueScheduler:
                 said.seen_s = time_s
         return out
 
-    @staticmethod
-    def _identity(o: ObstacleAssessment) -> str:
-        """A tracked object keeps its identity; untracked ones are told apart by kind only."""
+    def _identity(self, o: ObstacleAssessment) -> str:
+        """A tracked object keeps its track's identity.  An untracked one is the hazard of its kind last seen
+        within :data:`SAME_OBSTACLE_M` of where it stands (the nearest such), else a new one; with no ground
+        position either, it is told apart by its kind only."""
         det = o.detection
-        return f"obstacle:{det.kind}" + (f"#{det.track_id}" if det.track_id is not None else "")
+        kind_key = f"obstacle:{det.kind}"
+        if det.track_id is not None:
+            return f"{kind_key}#{det.track_id}"
+        where = o.ground_ne_m
+        if where is None or not _finite(*where):
+            return kind_key
+        best, best_m = None, SAME_OBSTACLE_M
+        for key, said in self._hazards.items():
+            if said.ground_ne_m is None or not key.startswith(kind_key + "@"):
+                continue
+            apart_m = math.hypot(where[0] - said.ground_ne_m[0], where[1] - said.ground_ne_m[1])
+            if apart_m <= best_m:
+                best, best_m = key, apart_m
+        return best if best is not None else f"{kind_key}@{next(self._untracked)}"
 
-    def _hazard(self, time_s: float, o: ObstacleAssessment, advice: str | None) -> SpokenCue | None:
-        key = self._identity(o)
+    def _hazard(self, time_s: float, key: str, o: ObstacleAssessment, advice: str | None) -> SpokenCue | None:
         rank = _LEVEL_RANK[o.level]
         said = self._hazards.get(key)
         news = (said is None or rank > said.level_rank or advice != said.advice
                 or o.distance_m < said.distance_m - self.closer_by_m or time_s - said.said_s >= self.repeat_s)
         if not news:
             return None
-        self._hazards[key] = _Said(rank, o.distance_m, advice, time_s, time_s)
+        last_s, last_advice = self._last_hazard
+        if o.level is Level.WARNING and advice == last_advice and time_s - last_s < self.warning_gap_s:
+            return None  # nothing new to do, and the last cue has hardly been said: news later, if still news
+        self._last_hazard = (time_s, advice)
+        self._hazards[key] = _Said(rank, o.distance_m, advice, time_s, time_s, o.ground_ne_m)
         what = f"{o.detection.kind[:1].upper()}{o.detection.kind[1:]} {o.distance_m:.1f} m ahead."
         if o.level is Level.DANGER:
             return SpokenCue(f"Stop! {what}{_advice_text(advice)}", CuePriority.CRITICAL, key, time_s)

@@ -22,7 +22,7 @@ from shapely.geometry import LineString, Point
 from flightstack.local_frame import LocalFrame
 from mission.errors import InvalidCoordinateError
 from mission.geodesy import WGS84, check_lat_lon, signed_turn_deg
-from mission.route_features import DEFAULT_FINAL_M, DEFAULT_LEAD_M, FeatureAnnouncer, RouteFeature, route_features
+from mission.route_features import PASSED_M, RouteFeature, route_features
 from mission.routing import Route, RouteLeg
 
 UNNAMED_WAY = {
@@ -170,19 +170,16 @@ class RouteTracker:
     """Measures a live position against a route (in a local metric frame about the route's start).
 
     ``features``: the route's steps, crossings and kerbs (default :func:`mission.route_features.route_features`);
-    ``announcer`` says them once each, ``feature_lead_m`` before them (steps again ``feature_final_m``
-    before): ``tracker.announcer.due(tracker.progress(lat, lon).along_track_m)`` at every step.
+    :meth:`mission.cue_policy.CueScheduler.route_cues` says when to announce them.
     """
 
-    def __init__(self, route: Route, cues: list[Cue] | None = None, features: list[RouteFeature] | None = None, *,
-                 feature_lead_m: float = DEFAULT_LEAD_M, feature_final_m: float = DEFAULT_FINAL_M) -> None:
+    def __init__(self, route: Route, cues: list[Cue] | None = None, features: list[RouteFeature] | None = None) -> None:
         lat, lon = route.latitudes_deg, route.longitudes_deg
         if len(lat) < 2:
             raise InvalidCoordinateError("cannot track progress on an empty route")
         self.route = route
         self.cues = cues if cues is not None else turn_by_turn(route)
         self.features = sorted(features if features is not None else route_features(route), key=lambda f: f.along_m)
-        self.announcer = FeatureAnnouncer(self.features, feature_lead_m, feature_final_m)
         self.frame = LocalFrame(float(lat[0]), float(lon[0]), 0.0)
         enu = self.frame.to_enu(lat, lon)[:, :2]
         self._line = LineString(enu)
@@ -210,6 +207,6 @@ class RouteTracker:
         next_cue = ahead[0] if ahead else None
         to_cue = max(0.0, next_cue.along_m - along) if next_cue is not None else math.inf
         # a feature stays "next" until the VIP is past its start (on the steps: still the steps)
-        next_feature = next((f for f in self.features if f.along_m >= along - FeatureAnnouncer.PASSED_M), None)
+        next_feature = next((f for f in self.features if f.along_m >= along - PASSED_M), None)
         to_feature = max(0.0, next_feature.along_m - along) if next_feature is not None else math.inf
         return Progress(along, cross_track, remaining, next_cue, to_cue, next_feature, to_feature)

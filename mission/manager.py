@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, fields
 from controllers.follower import FollowerConfig
 from controllers.geometry import BandConfig
 from flightstack.state import FlightMode, VehicleState
-from mission.cue_policy import CuePriority, CueScheduler, RouteFeature, RouteProgressLike, SpokenCue, by_priority
+from mission.cue_policy import CuePriority, CueScheduler, RouteFeatureLike, RouteProgressLike, SpokenCue, by_priority
 from perception.types import LocalDecision
 from perception.vip_model import VipModel
 
@@ -175,7 +175,7 @@ class ManagerInputs:
     decision: LocalDecision | None = None
     progress: RouteProgressLike | None = None
     route_id: int = 0
-    route_features: Sequence[RouteFeature] = ()
+    route_features: Sequence[RouteFeatureLike] = ()
     replan_failed: str | None = None
     abort: bool = False
 
@@ -254,6 +254,9 @@ class ManagerConfig:
     warning_closer_by_m: float = 1.5  # above the paper's 1.2 m depth RMSE: depth noise alone never repeats a warning
     warning_repeat_s: float = 10.0  # an unchanged hazard (a VIP waiting at a parked car) is recalled this often
     warning_forget_s: float = 5.0  # a hazard unseen this long is gone; seen again later it is announced again
+    # a warning that asks nothing new ("Person 9.8 m ahead.", the way round unchanged) waits this long after the last
+    # hazard cue: a cue takes about 2 s to say, and in the crowd walk one came every 1.8 s (danger is never held)
+    warning_gap_s: float = 3.0
     fix_future_tolerance_s: float = 0.5  # a fix stamped later than now by more than this comes from another clock
 
     def __post_init__(self) -> None:
@@ -310,7 +313,7 @@ class WalkManager:
         self.config = config if config is not None else ManagerConfig()
         cfg = self.config
         self.cues = CueScheduler(lead_m=cfg.turn_lead_m, final_m=cfg.turn_final_m, closer_by_m=cfg.warning_closer_by_m,
-                                 repeat_s=cfg.warning_repeat_s, forget_s=cfg.warning_forget_s)
+                                 repeat_s=cfg.warning_repeat_s, forget_s=cfg.warning_forget_s, warning_gap_s=cfg.warning_gap_s)
         self._state = WalkState.PREFLIGHT
         self._entered_s = 0.0
         self._last_time_s: float | None = None

@@ -1,4 +1,4 @@
-"""Steps, crossings and kerbs along a route, from the map's OSM tags, and when to announce them.
+"""Steps, crossings and kerbs along a route, from the map's OSM tags, and what to say about them.
 
 Why from the route and not from the whole map: what matters is what the VIP
 will *meet*, in the order and at the distance they meet it.  A flight of
@@ -17,9 +17,9 @@ them.
 
 Distances are metres along the route from its start, like
 :attr:`mission.cues.Cue.along_m`, so a feature compares directly with
-:attr:`mission.cues.Progress.along_track_m`.  A :class:`RouteFeature` has the
-``along_m`` and ``kind`` that :class:`mission.cue_policy.RouteFeature` has, so
-the walk manager can take these as its ``route_features`` as they are.
+:attr:`mission.cues.Progress.along_track_m`.  When to say them is the cue
+policy's (:meth:`mission.cue_policy.CueScheduler.route_cues`, which reads a
+:class:`RouteFeature` through :class:`mission.cue_policy.RouteFeatureLike`).
 """
 
 from __future__ import annotations
@@ -35,18 +35,11 @@ import numpy as np
 from mission.osm_map import tag_values
 from mission.routing import Route, RouteLeg
 
-__all__ = [
-    "DEFAULT_FINAL_M", "DEFAULT_LEAD_M", "FEATURE_KINDS", "MIN_LEAD_M", "FeatureAnnouncer", "RouteFeature", "route_features",
-]
+__all__ = ["FEATURE_KINDS", "PASSED_M", "RouteFeature", "route_features"]
 
 FEATURE_KINDS = ("steps", "crossing", "kerb")
-DEFAULT_LEAD_M = 10.0
-"""First announcement, metres before the feature: about 8 s at the VIP model's 1.2 m/s."""
-DEFAULT_FINAL_M = 2.0
-"""Second announcement for steps ("Steps now"), metres before them."""
-MIN_LEAD_M = 2.5
-"""The shortest lead allowed: the walking VIP's lookahead (perception.vip_model: d' + buffer, 2.7 m at 1.2 m/s)
-is what they need to hear and react; a cue any later arrives when they are already there."""
+PASSED_M = 1.0
+"""A feature stays the next one until the VIP is this far past its start (on the steps: still the steps)."""
 
 ROAD_HIGHWAYS = frozenset({
     "motorway", "motorway_link", "trunk", "trunk_link", "primary", "primary_link", "secondary", "secondary_link",
@@ -483,61 +476,3 @@ def route_features(route: Route) -> list[RouteFeature]:
     features += crossing_features + kerbs
     features.sort(key=lambda f: (f.along_m, FEATURE_KINDS.index(f.kind)))
     return features
-
-
-# -- announcing them ----------------------------------------------------------------------------
-class FeatureAnnouncer:
-    """Says each feature once ``lead_m`` before it, and steps again ``final_m`` before them ("Steps now").
-
-    Call :meth:`due` at every step with the VIP's distance along the route
-    (:attr:`mission.cues.Progress.along_track_m`); it returns what to say now,
-    in route order, each text once.  A feature first seen already inside
-    ``final_m`` (just after a re-route) gets only its last announcement; one
-    already passed (more than 1 m behind) is never announced.  A new route
-    needs a new announcer: its features are news even where the old route had
-    the same ones.
-    """
-
-    PASSED_M = 1.0
-
-    def __init__(self, features: Iterable[RouteFeature], lead_m: float = DEFAULT_LEAD_M, final_m: float = DEFAULT_FINAL_M) -> None:
-        if not (isinstance(lead_m, (int, float)) and math.isfinite(lead_m) and lead_m >= MIN_LEAD_M):
-            raise ValueError(f"lead_m must be at least {MIN_LEAD_M} m (the VIP's lookahead), got {lead_m!r}")
-        if not (isinstance(final_m, (int, float)) and math.isfinite(final_m) and 0.0 < final_m < lead_m):
-            raise ValueError(f"final_m must be above 0 and below lead_m ({lead_m} m), got {final_m!r}")
-        self.lead_m = float(lead_m)
-        self.final_m = float(final_m)
-        self.features: list[RouteFeature] = sorted(features, key=lambda f: f.along_m)
-        self._lead_done: set[int] = set()
-        self._final_done: set[int] = set()
-
-    def due_features(self, along_m: float) -> list[tuple[RouteFeature, str]]:
-        """Like :meth:`due`, with the feature each text is about (a caller may rank steps above kerbs)."""
-        if not (isinstance(along_m, (int, float)) and math.isfinite(along_m)):
-            return []
-        out: list[tuple[RouteFeature, str]] = []
-        for i, feature in enumerate(self.features):
-            ahead = feature.along_m - along_m
-            if ahead > self.lead_m:
-                break
-            if i in self._final_done:
-                continue
-            if ahead < -self.PASSED_M:
-                self._lead_done.add(i)
-                self._final_done.add(i)
-                continue
-            final = feature.final_text()
-            if ahead <= self.final_m:
-                self._lead_done.add(i)
-                self._final_done.add(i)
-                out.append((feature, final if final is not None else feature.text(None)))
-            elif i not in self._lead_done:
-                self._lead_done.add(i)
-                if final is None:
-                    self._final_done.add(i)
-                out.append((feature, feature.text(ahead)))
-        return out
-
-    def due(self, along_m: float) -> list[str]:
-        """What to say now, the VIP being ``along_m`` metres along the route."""
-        return [text for _, text in self.due_features(along_m)]

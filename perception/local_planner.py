@@ -43,7 +43,7 @@ class PlannerConfig:
 
     The VIP (h'', x, t_detect, t_react, w) is ``vip``, the one model the band
     reads too.  The danger zone is the paper's Eq. 2 distance plus its buffer,
-    ``d' + d_buffer`` (:meth:`VipModel.lookahead_m`): obstacles nearer than that
+    ``d' + d_buffer``, beyond the front of the body (:meth:`VipModel.view_ahead_m`): obstacles nearer than that
     to the VIP are *danger*, nearer than ``warning_factor`` times it *warning*;
     those at most that far ahead of the VIP (and not more than
     ``behind_tolerance_m`` behind) enter Algorithm 2.  Partitions narrower than
@@ -53,8 +53,8 @@ class PlannerConfig:
     n_partitions: int = 3  # Algorithm 1's left / centre / right; odd so the VIP's own partition is the centre
     vip: VipModel = field(default_factory=VipModel)  # the guided person (d', w): the one model the band reads too
     warning_factor: float = 4.0  # warn at 4 d' (about 11 m): time to slow down before a danger stop is needed
-    # Algorithm 2's strip ahead, metres: None is the paper's d' + d_buffer; the guided walk passes
-    # VipModel.avoidance_distance_m() (d' + d_buffer + the step aside), so the way round comes in time
+    # Algorithm 2's strip ahead, metres: None is the danger zone's reach (VipModel.view_ahead_m); the guided walk
+    # passes VipModel.avoidance_distance_m() (that plus the step aside), so the way round comes in time
     avoid_within_m: float | None = None
     # how often the planner decides (the guided walk: 1 / perception_rate_hz, 0.5 s at 2 Hz): the paper's t_detect
     # assumes every frame is planned, so an obstacle may cross d' just after a decision and be said a period late;
@@ -96,13 +96,18 @@ class PlannerConfig:
 
     @property
     def danger_distance_m(self) -> float:
-        """d' + d_buffer (paper Eq. 2) at the VIP's nominal speed, plus one decision period's walk, metres."""
-        return self.vip.lookahead_m() + self._decision_walk_m
+        """d' + d_buffer (paper Eq. 2) at the VIP's nominal speed beyond the front of the body
+        (:meth:`VipModel.view_ahead_m`), plus one decision period's walk, metres.
+
+        Eq. 2's d' is walked before the VIP reacts, so it must end before the *front* of the body touches;
+        obstacle distances are measured from the VIP's heels.  Said at d' from the heels, "Stop!" ended in
+        contact in the crowd walk."""
+        return self.vip.view_ahead_m() + self._decision_walk_m
 
     @property
     def avoid_distance_m(self) -> float:
-        """Algorithm 2's strip ahead: ``avoid_within_m`` (or the paper's d' + d_buffer), plus one decision period's walk."""
-        base = self.vip.lookahead_m() if self.avoid_within_m is None else self.avoid_within_m
+        """Algorithm 2's strip ahead: ``avoid_within_m`` (or :meth:`VipModel.view_ahead_m`), plus one decision period's walk."""
+        base = self.vip.view_ahead_m() if self.avoid_within_m is None else self.avoid_within_m
         return base + self._decision_walk_m
 
     @property
@@ -211,8 +216,9 @@ def vip_reference(obs: Observation) -> VipReference:
 
 
 def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_height_m: float,
-                      max_points: int = 800) -> tuple[float, float, float]:
-    """(distance to the VIP, distance ahead of the VIP, depth) of an obstacle's nearest part, metres.
+                      max_points: int = 800) -> tuple[float, float, float, tuple[float, float] | None]:
+    """(distance to the VIP, distance ahead of the VIP, depth, ground (north, east)) of an obstacle's nearest part,
+    metres (the ground position None when the box's foot is above the horizon).
 
     Back-projects the obstacle's pixels (its mask, else its box) with the
     metric depth (about ``max_points`` of them), keeps points higher than ``min_height_m`` above the ground
@@ -243,20 +249,20 @@ def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_h
                 rel = points[:, :2] - vip.ground_ned_m[:2]
                 dist = np.hypot(rel[:, 0], rel[:, 1])
                 i = int(np.argmin(dist))
-                return float(dist[i]), float(rel[i] @ forward), float(depth[i])
+                return float(dist[i]), float(rel[i] @ forward), float(depth[i]), (float(points[i, 0]), float(points[i, 1]))
     hit = ground_point(cam, 0.5 * (x1 + x2), float(y2), obs.drone_position_ned_m, obs.drone_yaw_rad)
     if hit is None:
-        return float("inf"), float("inf"), float("nan")
+        return float("inf"), float("inf"), float("nan"), None
     point, depth = hit
     rel = point[:2] - vip.ground_ned_m[:2]
-    return float(np.hypot(*rel)), float(rel @ forward), depth
+    return float(np.hypot(*rel)), float(rel @ forward), depth, (float(point[0]), float(point[1]))
 
 
 def assess_obstacles(obs: Observation, vip: VipReference, config: PlannerConfig) -> list[tuple[ObstacleAssessment, float]]:
     """Every obstacle with its distance, level (danger/warning/clear) and depth."""
     out = []
     for det in obs.obstacles:
-        distance, ahead, depth = obstacle_geometry(obs, det, vip, config.obstacle_min_height_m)
+        distance, ahead, depth, ground_ne = obstacle_geometry(obs, det, vip, config.obstacle_min_height_m)
         if ahead < -config.behind_tolerance_m:
             level = Level.CLEAR  # behind the VIP
         elif distance <= config.danger_distance_m:
@@ -265,7 +271,7 @@ def assess_obstacles(obs: Observation, vip: VipReference, config: PlannerConfig)
             level = Level.WARNING
         else:
             level = Level.CLEAR
-        out.append((ObstacleAssessment(det, distance, ahead, level), depth))
+        out.append((ObstacleAssessment(det, distance, ahead, level, ground_ne_m=ground_ne), depth))
     return out
 
 
@@ -380,6 +386,34 @@ def road_edge_check(road_mask: np.ndarray, vip_box: tuple[float, float, float, f
     return out
 
 
+#: An obstacle's nearest part this close to the VIP's line (metres) is dead ahead: either side is as near.
+DEAD_AHEAD_M = 0.05
+
+
+def passing_side(within: list[tuple[ObstacleAssessment, float]], vip: VipReference, yaw_rad: float, lane_half_m: float) -> int:
+    """Which way round the nearest obstacle in the VIP's lane: -1 left, +1 right, 0 either (or none in the lane).
+
+    Algorithm 1 ranks the partitions by mean depth alone, so it may send the VIP round the far side of what
+    stands in their way: "Go right" round a person 0.36 m right of the VIP's line walked them into that person
+    (a step past the near edge is 0.1 m, past the far one 0.8 m).  The lane is the width the VIP sweeps
+    (``lane_half_m`` each side); the side is the one the VIP already stands on, seen from the obstacle's nearest part.
+    """
+    right = np.array([-math.sin(yaw_rad), math.cos(yaw_rad)])
+    in_lane = []
+    for a, _ in within:
+        if a.ground_ne_m is None or a.ahead_m < 0.0 or not all(math.isfinite(v) for v in a.ground_ne_m):
+            continue
+        lateral_m = float((np.asarray(a.ground_ne_m) - vip.ground_ned_m[:2]) @ right)
+        if abs(lateral_m) <= lane_half_m:
+            in_lane.append((a.ahead_m, lateral_m))
+    if not in_lane:
+        return 0
+    _, lateral_m = min(in_lane)
+    if abs(lateral_m) < DEAD_AHEAD_M:
+        return 0
+    return -1 if lateral_m > 0.0 else 1
+
+
 # --- Algorithm 1 ---------------------------------------------------------------------
 def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()) -> LocalDecision:
     """Algorithm 1 (with 2 and 3) on one observation; no memory across frames."""
@@ -408,9 +442,16 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
 
     # Sort H: farthest mean first (= the paper's increasing MiDaS inverse depth).
     # Ties (to the centimetre) go to the wider partition, then to the one nearest straight ahead.
+    # Before all that: round an obstacle in the VIP's lane, the side they already stand on, then straight on
+    # (the centre's gap may pass either side), and the far side last.
     centre = config.n_partitions // 2
-    order = sorted(range(config.n_partitions), key=lambda j: (-round(h_mean[j] if math.isfinite(h_mean[j]) else -1.0, 2),
+    side = passing_side(within, vip, obs.drone_yaw_rad, config.vip.required_width_m / 2.0)
+    order = sorted(range(config.n_partitions), key=lambda j: ((j - centre) * side < 0, side != 0 and j == centre,
+                                                              -round(h_mean[j] if math.isfinite(h_mean[j]) else -1.0, 2),
                                                               -round(free.widths_m[j], 2), abs(j - centre)))
+    if side:
+        reasons.append(f"the nearest obstacle in the VIP's lane stands {'right' if side < 0 else 'left'} of their line: "
+                       f"the way round is on the {'left' if side < 0 else 'right'}")
     heading: Heading | None = None
     for j in order:
         name = heading_name(j, config.n_partitions)

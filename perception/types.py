@@ -100,6 +100,9 @@ class ObstacleAssessment:
     ahead_m: float
     level: Level
     approach_rate_m_s: float | None = None
+    # where the obstacle's nearest part stands, (north, east) metres in the vehicle's local frame: without a
+    # tracker this is what tells two people apart (the cues say each person once, not "a person" once)
+    ground_ne_m: tuple[float, float] | None = None
 
     def to_json(self) -> dict:
         out = self.detection.to_json()
@@ -108,6 +111,7 @@ class ObstacleAssessment:
             ahead_m=round(self.ahead_m, 2) if np.isfinite(self.ahead_m) else None,
             level=self.level.value,
             approach_rate_m_s=None if self.approach_rate_m_s is None else round(self.approach_rate_m_s, 2),
+            ground_ne_m=None if self.ground_ne_m is None else [round(float(v), 2) for v in self.ground_ne_m],
         )
         return out
 

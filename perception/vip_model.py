@@ -23,10 +23,12 @@ field                     paper   meaning
 ``t_react_s``             t_rea   cue heard to the VIP reacting
 ``buffer_fraction``               d_buffer = buffer_fraction * d' (paper: 0.05)
 ``required_width_m``      w       free lateral width the VIP needs to pass
+``body_radius_m``                 the body as a circle seen from above (the danger zone's reach, collisions)
 ========================  ======  ====================================================
 
 d' = x (t_detect + t_react) (eq. 2): :meth:`VipModel.safety_distance_m`;
-d' + d_buffer, the ground ahead the drone must see: :meth:`VipModel.lookahead_m`.
+d' + d_buffer: :meth:`VipModel.lookahead_m`; that beyond the front of the body, the ground
+ahead the drone must see and the planner's danger zone: :meth:`VipModel.view_ahead_m`.
 """
 
 from __future__ import annotations
@@ -59,12 +61,17 @@ class VipModel:
     t_react_s: float = VIP_REACTION_TIME_S  # eq. 2: cue to reaction; the conservative 2.0 s (VIPs react slower)
     buffer_fraction: float = 0.05  # d_buffer = 0.05 d', the paper's experiments
     required_width_m: float = 0.8  # w: a walker with a long cane sweeps about shoulder width plus 0.1-0.2 m
+    # the body seen from above as a circle: half an adult's shoulder width (~0.46 m) plus a little for arm swing.
+    # Distances to obstacles are measured from where the VIP's box meets the ground, their heels as the drone
+    # sees them from behind (0.2-0.35 m short of the body's centre in the crowd walk), so the front of the body
+    # is a body's depth, 2 r, further on; the simulator's collisions use the same circle
+    body_radius_m: float = 0.25
     # after reacting, a step aside round an obstacle takes this long at walking pace (the paper's d' ends at the
     # reaction: advised at d', a VIP reacting in 2 s walked into what stood on their line, 5 times in 95 m of crowd)
     t_sidestep_s: float = 1.5
 
     def __post_init__(self) -> None:
-        for name in ("height_m", "t_detect_s", "t_react_s", "required_width_m", "t_sidestep_s"):
+        for name in ("height_m", "t_detect_s", "t_react_s", "required_width_m", "t_sidestep_s", "body_radius_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"VipModel.{name} must be a positive finite number, got {value!r}")
@@ -81,14 +88,22 @@ class VipModel:
         speed = self.walking_speed_m_s if walking_speed_m_s is None else float(walking_speed_m_s)
         return speed * (self.t_detect_s + self.t_react_s)
 
+    def view_ahead_m(self, walking_speed_m_s: float | None = None) -> float:
+        """d' + d_buffer beyond the front of the body, metres from the VIP's heels: the ground the drone must keep
+        in view ahead (the band) and the planner's danger zone (``PlannerConfig.danger_distance_m``).
+
+        Distances are measured from where the VIP's box meets the ground, the heels as seen from behind; the
+        front of the body is 2 ``body_radius_m`` beyond, and eq. 2's d' must end there."""
+        return self.lookahead_m(walking_speed_m_s) + 2.0 * self.body_radius_m
+
     def avoidance_distance_m(self, walking_speed_m_s: float | None = None) -> float:
-        """d' + d_buffer plus the step aside itself, metres: how far ahead a way round must be advised.
+        """:meth:`view_ahead_m` plus the step aside itself, metres: how far ahead a way round must be advised.
 
         Eq. 2's d' is the distance walked until the VIP *reacts*; the step aside round the obstacle
         needs ``t_sidestep_s`` more at walking pace.  The walk's local planner advises a heading for
         obstacles this far ahead (``PlannerConfig.avoid_within_m``), not only within d'."""
         speed = self.walking_speed_m_s if walking_speed_m_s is None else float(walking_speed_m_s)
-        return self.lookahead_m(walking_speed_m_s) + speed * self.t_sidestep_s
+        return self.view_ahead_m(walking_speed_m_s) + speed * self.t_sidestep_s
 
     def lookahead_m(self, walking_speed_m_s: float | None = None) -> float:
         """d' + d_buffer, metres: the ground ahead of the VIP the drone must keep in view."""

@@ -68,11 +68,11 @@ __all__ = ["LAYOUT", "VIP_BODY_RADIUS_M", "WALK_WRAP_MARGIN_M", "Footprint", "Ob
 
 LAYOUT = StreetLayout(road_east_min_m=-8.0, kerb_east_m=-2.0, footpath_east_max_m=2.5)
 
-#: The VIP's body, seen from above, as a circle (metres).  ``perception.vip_model.VipModel``
-#: has no body size (its ``required_width_m``, 0.8 m, is the width a walker with a long cane
-#: sweeps, not the body), so: half an adult's shoulder width (~0.46 m) plus a little for arm
-#: swing.  The VIP the camera draws (``sitl.world.vip``) has a 0.22 m torso.
-VIP_BODY_RADIUS_M = 0.25
+#: The VIP's body, seen from above, as a circle (metres): the VIP model's, the one the local planner's
+#: danger zone allows for (``VipModel.body_radius_m``, 0.25 m; its ``required_width_m``, 0.8 m, is the
+#: width a walker with a long cane sweeps, not the body).  The VIP the camera draws (``sitl.world.vip``)
+#: has a 0.22 m torso.
+VIP_BODY_RADIUS_M = VipModel().body_radius_m
 #: No obstacle within this distance of the route's start (the VIP and the drone start there).
 START_CLEAR_M = 5.0
 #: A leg's street shows the other legs' obstacles from this far behind its start to this far
@@ -610,7 +610,7 @@ class RouteScene:
 
         ``vip_ne_m``: (north, east) in the walk's local frame (an NED position's down is ignored), or
         an (N, 2|3) array of them (returns an array).  The body is a circle of ``body_radius_m``
-        (default ``VIP_BODY_RADIUS_M``, 0.25 m: ``VipModel`` has no body size).  ``time_s`` places the
+        (default ``VIP_BODY_RADIUS_M``, the VIP model's 0.25 m).  ``time_s`` places the
         walking pedestrians (required when the scene has any).  ``inf`` when there is no obstacle.
         Every footprint at once with numpy: ~22 us a call for the default walk's ~30 footprints, ~55 us
         in the "crowded" scenario (~100, half of them walking).

@@ -12,6 +12,7 @@ import argparse
 import asyncio
 import json
 import logging
+import sys
 from pathlib import Path
 
 from mission.cli import UserError
@@ -80,7 +81,11 @@ def run(args: argparse.Namespace) -> int:
     if args.verbose == 0:
         logging.getLogger("sitl").setLevel(logging.WARNING)
     bar = tqdm(total=100, unit="%", desc="walking", bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f}% [{elapsed}]", mininterval=0.5)
-    lines: list[str] = []
+
+    def say(line: str) -> None:
+        """The walk's transitions as they happen ("acquire -> guide: ..."), above the progress bar."""
+        tqdm.write(f"  {line}", file=sys.stdout)
+        sys.stdout.flush()
 
     def progress(fraction: float) -> None:
         percent = int(100 * fraction)
@@ -88,13 +93,11 @@ def run(args: argparse.Namespace) -> int:
             bar.update(percent - bar.n)
 
     try:
-        report = asyncio.run(_walk_with_interrupts(walk, progress, lines.append))
+        report = asyncio.run(_walk_with_interrupts(walk, progress, say))
     except (MissionError, FlightstackError) as exc:
         raise UserError(str(exc), 5) from None
     finally:
         bar.close()
-    for line in lines:
-        print(f"  {line}")
     for cue in report.cues:
         print(f"  {cue['time_s']:7.1f} s  [{cue['priority']}] {cue['text']}")
     summary = report.to_json()

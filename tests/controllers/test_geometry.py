@@ -26,7 +26,7 @@ def _visible_by_projection(cam: CameraModel, vip: VipModel, cfg: BandConfig, d: 
     """Place the vehicle d behind a VIP walking north at the origin, facing it, and project."""
     hh = vip.height_m
     drone = np.array([-d, 0.0, -(hh + hp)])
-    look = vip.lookahead_m()
+    look = vip.view_ahead_m()
     head = [0.0, 0.0, -hh]
     body = [0.0, 0.0, -hh * (1.0 - cfg.body_fraction)]
     far = [look, 0.0, 0.0]

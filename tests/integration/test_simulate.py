@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -52,12 +53,23 @@ def test_ctrl_c_holds_then_lands_and_the_report_says_so(tmp_path):
     import time
 
     out = tmp_path / "walk"
-    proc = subprocess.Popen([sys.executable, "-m", "mission.cli", "simulate", "--from", f"{START[0]},{START[1]}", "--to",
-                             f"{END[0]},{END[1]}", "--instance", "65", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(35.0)  # about 60 s into the walk at 2x: guiding
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=180)
+    with (tmp_path / "stderr.txt").open("w+") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "mission.cli", "simulate", "--from", f"{START[0]},{START[1]}", "--to",
+                                 f"{END[0]},{END[1]}", "--instance", "65", "--out", str(out)],
+                                stdout=subprocess.PIPE, stderr=err, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        # Ctrl-C once it guides (the transition is printed), not after a fixed time: in lockstep the 95 m walk
+        # takes 30-60 s of wall time, depending on the CPU, and a fixed 35 s once saw it arrive first
+        head, deadline = [], time.monotonic() + 120.0
+        for line in proc.stdout:
+            head.append(line)
+            if "-> guide" in line or time.monotonic() > deadline:
+                break
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=180)
+        stdout = "".join(head) + rest
+        err.seek(0)
+        stderr = err.read()
     assert proc.returncode == 5, stdout[-2000:] + stderr[-2000:]  # not arrived
     assert "Traceback" not in stderr and "holding, then landing" in stdout
     report = json.loads((out / "walk.json").read_text())

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from flightstack.state import FlightMode
-from mission.cue_policy import CuePriority, CueScheduler, RouteFeature
+from mission.cue_policy import CuePriority, CueScheduler, RouteFeatureLike
 from mission.manager import (
     CommandKind,
     ManagerConfig,
@@ -142,7 +142,7 @@ class World:
     decision: LocalDecision | None = None
     abort: bool = False
     replan_failed: str | None = None
-    features: tuple[RouteFeature, ...] = ()
+    features: tuple[RouteFeatureLike, ...] = ()
     outputs: list[ManagerOutputs] = field(default_factory=list)
 
     def step(self, **override) -> ManagerOutputs:
@@ -621,6 +621,48 @@ def test_tracked_objects_of_one_kind_are_told_apart_and_warnings_repeat_after_a_
     assert len(cues.hazard_cues(20.5, decision(20.5, car(1.9, track_id=2)))) == 1
 
 
+def test_untracked_people_are_told_apart_by_where_they_stand():
+    """Without a tracker a crowd is not one "person": the crowd walk said "Stop! Person 1.1 m ahead", then
+    walked into the next person 3 s later, unwarned (by kind alone it was not news for 10 s)."""
+    cues = scheduler()
+
+    def person(distance_m: float, north_m: float, east_m: float) -> ObstacleAssessment:
+        return replace(car(distance_m, kind="person"), ground_ne_m=(north_m, east_m))
+
+    assert [c.text for c in cues.hazard_cues(0.0, decision(0.0, person(1.1, 0.0, 10.0)))] == ["Stop! Person 1.1 m ahead. Go left."]
+    # the same person, a little further round their body as the VIP passes: not news
+    assert cues.hazard_cues(0.5, decision(0.5, person(0.9, 0.3, 10.1))) == []
+    # the next person, 3 m on, standing still while the first is passed: news as soon as they are the nearest
+    # (one obstacle per decision: the nearest, still the first, is not news)
+    assert cues.hazard_cues(1.0, decision(1.0, person(0.9, 0.3, 10.2), person(3.0, 0.1, 13.0))) == []
+    said = cues.hazard_cues(1.5, decision(1.5, person(2.9, 0.1, 13.0)))
+    assert [c.text for c in said] == ["Stop! Person 2.9 m ahead. Go left."]
+    # a person seen walking (0.6 m a decision) keeps their name: not said again
+    assert cues.hazard_cues(2.0, decision(2.0, person(2.5, 0.1, 12.4))) == []
+    # and with no ground position (no depth, box above the horizon) they are told apart by kind, as before
+    assert cues.hazard_cues(2.5, decision(2.5, car(2.0, kind="person"))) != []
+    assert cues.hazard_cues(3.0, decision(3.0, car(2.0, kind="person"))) == []
+
+
+def test_a_warning_that_asks_nothing_new_waits_for_the_last_cue_to_be_said():
+    cfg = ManagerConfig()
+    cues = CueScheduler(lead_m=cfg.turn_lead_m, final_m=cfg.turn_final_m, closer_by_m=cfg.warning_closer_by_m,
+                        repeat_s=cfg.warning_repeat_s, forget_s=cfg.warning_forget_s, warning_gap_s=cfg.warning_gap_s)
+
+    def said(t: float, *obs: ObstacleAssessment, advice: str = "left") -> list[str]:
+        return [c.text for c in cues.hazard_cues(t, decision(t, *obs, advice=advice))]
+
+    def person(track_id: int, distance_m: float, level: Level = Level.WARNING) -> ObstacleAssessment:
+        return car(distance_m, level, track_id=track_id, kind="person")
+
+    assert said(0.0, person(1, 9.0)) == ["Person 9.0 m ahead. Go left."]
+    assert said(0.5, person(2, 8.0)) == []  # another person, the same way round: after the last cue is said
+    assert said(1.0, person(3, 7.0), advice="right") == ["Person 7.0 m ahead. Go right."]  # a new instruction: at once
+    assert said(1.5, person(4, 3.0, Level.DANGER), advice="right") == ["Stop! Person 3.0 m ahead. Go right."]  # danger
+    assert said(2.0, person(2, 7.5), advice="right") == []
+    assert said(4.5, person(2, 7.0), advice="right") == ["Person 7.0 m ahead. Go right."]  # still news 3 s on
+
+
 def test_road_edge_warning_once_per_interval():
     cues = scheduler()
     edge = [RoadEdge("left", (0.0, 0.0, 10.0, 10.0), 20.0, True)]
@@ -639,22 +681,24 @@ def test_manager_says_the_car_once_in_guide():
 
 
 def test_route_features_are_announced_ahead_and_again_close():
+    from mission.route_features import RouteFeature
+
     w = guiding_world()
-    w.features = (RouteFeature(20.0, "steps"),)
+    w.features = (RouteFeature("steps", 20.0, 57.0, -2.0),)
     w.run_until(lambda o: w.vip_along_m > 25.0, 60.0)
     spoken = w.spoken()
-    assert spoken.count("Steps in 12 m.") == 1 and spoken.count("Steps ahead.") == 1
+    assert spoken.count("Steps in 12 m.") == 1 and spoken.count("Steps now.") == 1
     cue = next(c for o in w.outputs for c in o.cues if c.text == "Steps in 12 m.")
     assert cue.priority is CuePriority.WARNING
 
 
 def test_osm_route_features_are_said_in_their_own_words():
     """A feature from the map (mission.route_features) says what its tags say, and steps get "now" at the last metres."""
-    from mission.route_features import RouteFeature as OsmFeature
+    from mission.route_features import RouteFeature
 
     w = guiding_world()
-    w.features = (OsmFeature("steps", 20.0, 57.0, -2.0, {"incline": "down", "step_count": 12}),
-                  OsmFeature("crossing", 40.0, 57.0, -2.0, {"signals": True, "type": "traffic_signals"}))
+    w.features = (RouteFeature("steps", 20.0, 57.0, -2.0, {"incline": "down", "step_count": 12}),
+                  RouteFeature("crossing", 40.0, 57.0, -2.0, {"signals": True, "type": "traffic_signals"}))
     w.run_until(lambda o: w.vip_along_m > 45.0, 80.0)
     said = [t for t in w.spoken() if "teps" in t or "rossing" in t]
     assert said[0].startswith("Steps down in 12 m") and "12 steps" in said[0]
@@ -673,7 +717,8 @@ def test_cues_come_most_urgent_first():
 
 
 def test_protocols_match_mission_cues():
-    """The manager reads mission.cues.Progress and Cue through protocols (importing mission.cues loads osmnx, ~3 s):
+    """The manager reads mission.cues.Progress and Cue, and mission.route_features.RouteFeature, through protocols
+    (importing mission.cues loads osmnx, ~3 s):
     check the names here so a renamed field fails a test, not a walk."""
     tree = ast.parse((Path(__file__).resolve().parents[2] / "mission" / "cues.py").read_text())
     classes = {n.name: n for n in tree.body if isinstance(n, ast.ClassDef)}
@@ -682,6 +727,10 @@ def test_protocols_match_mission_cues():
     assert {"along_track_m", "remaining_m", "next_cue", "distance_to_next_cue_m"} <= progress_fields
     assert {"along_m", "action", "onto"} <= cue_fields
     assert "text" in {n.name for n in classes["Cue"].body if isinstance(n, ast.FunctionDef)}
+    features = ast.parse((Path(__file__).resolve().parents[2] / "mission" / "route_features.py").read_text())
+    feature = next(n for n in features.body if isinstance(n, ast.ClassDef) and n.name == "RouteFeature")
+    assert {"along_m", "kind"} <= {n.target.id for n in feature.body if isinstance(n, ast.AnnAssign)}
+    assert {"text", "final_text"} <= {n.name for n in feature.body if isinstance(n, ast.FunctionDef)}
 
 
 def test_route_cues_head_once_and_again_on_a_new_route():

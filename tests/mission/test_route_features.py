@@ -13,18 +13,21 @@ import gzip
 import math
 import re
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 from shapely.geometry import LineString
 
 from flightstack.local_frame import LocalFrame
+from mission.cue_policy import CueScheduler
 from mission.cues import RouteTracker, turn_by_turn
 from mission.geodesy import distance_m
 from mission.network import WalkNetwork
 from mission.osm_map import DEFAULT_MAP_PATH, load_walk_graph
-from mission.route_features import MIN_LEAD_M, FeatureAnnouncer, RouteFeature, route_features
+from mission.route_features import RouteFeature, route_features
 from mission.routing import RoutePlanner
+from perception.vip_model import VipModel
 
 from .conftest import DEMO_DESTINATION, DEMO_START
 
@@ -48,17 +51,28 @@ def osm_xml() -> tuple[dict[int, tuple[float, float]], dict[int, dict[str, str]]
     return positions, node_tags, way_tags
 
 
+def scheduler(lead_m: float = LEAD_M, final_m: float = FINAL_M) -> CueScheduler:
+    """The walk's cue policy (the one that announces features to the VIP), at this file's distances."""
+    return CueScheduler(lead_m=lead_m, final_m=final_m, closer_by_m=1.5, repeat_s=10.0, forget_s=5.0)
+
+
+def feature_texts(cues) -> list[str]:
+    """The feature announcements among the cues, without the full stop the cue adds."""
+    return [c.text.removesuffix(".") for c in cues if c.key.startswith("feature:")]
+
+
 def walk(route, tracker: RouteTracker, step_m: float = STEP_M):
-    """(along_m, texts said there) for a VIP walking the route's shape every ``step_m`` metres."""
+    """(along_m, feature texts said there) for a VIP walking the route's shape every ``step_m`` metres."""
     lat, lon = route.latitudes_deg, route.longitudes_deg
     frame = LocalFrame(float(lat[0]), float(lon[0]), 0.0)
     line = LineString(frame.to_enu(lat, lon)[:, :2])
+    cues = scheduler()
     said = []
-    for d in np.append(np.arange(0.0, line.length, step_m), line.length):
+    for i, d in enumerate(np.append(np.arange(0.0, line.length, step_m), line.length)):
         p = line.interpolate(float(d))
         la, lo, _ = frame.from_enu(p.x, p.y, 0.0)
         progress = tracker.progress(float(la), float(lo))
-        for text in tracker.announcer.due(progress.along_track_m):
+        for text in feature_texts(cues.route_cues(float(i), progress, tracker.features)):
             said.append((progress.along_track_m, text))
     return said
 
@@ -138,7 +152,7 @@ def test_a_reroute_onto_steps_warns_of_them_before_they_come(walkable_planner):
     assert [c.text(None) for c in tracker.cues][1] == "Continue straight; steps ahead"
     said = walk(after, tracker)
     first = next(along for along, text in said if text.startswith("Steps in"))
-    assert first <= steps.along_m - MIN_LEAD_M  # heard while there is time to act on it
+    assert first <= steps.along_m - VipModel().view_ahead_m()  # heard while there is time to act on it
     assert_announced_at_lead(steps, first)
     assert [t for _, t in said].count("Steps now") == 1
 
@@ -289,28 +303,40 @@ def test_a_walk_that_starts_on_the_crossing_still_knows_what_it_is(tagged_planne
     assert kerb.kind == "kerb" and kerb.details["kerb"] == "lowered"
 
 
-# -- the announcer ------------------------------------------------------------------------------------
+# -- when they are said (the walk's cue policy) --------------------------------------------------------
 def _feature(kind: str, along_m: float, **details) -> RouteFeature:
     return RouteFeature(kind, along_m, 57.15, -2.1, details)
 
 
-def test_announcer_refuses_a_lead_shorter_than_the_lookahead():
-    with pytest.raises(ValueError, match="lead_m"):
-        FeatureAnnouncer([], lead_m=2.0, final_m=1.0)
+@dataclass
+class _Progress:
+    """Route progress at ``along_track_m`` with no turn ahead (what the cue policy reads)."""
+
+    along_track_m: float
+    remaining_m: float = 100.0
+    next_cue: None = None
+    distance_to_next_cue_m: float = math.inf
+
+
+def test_the_final_announcement_comes_after_the_lead():
     with pytest.raises(ValueError, match="final_m"):
-        FeatureAnnouncer([], lead_m=10.0, final_m=10.0)
+        scheduler(lead_m=10.0, final_m=10.0)
     with pytest.raises(ValueError, match="final_m"):
-        FeatureAnnouncer([], lead_m=10.0, final_m=0.0)
+        scheduler(lead_m=10.0, final_m=0.0)
 
 
-def test_announcer_after_a_reroute_next_to_a_feature():
-    announcer = FeatureAnnouncer([_feature("steps", 1.5), _feature("crossing", 1.0, type="zebra"), _feature("kerb", -5.0, kerb="lowered")])
-    assert announcer.due(0.0) == ["Zebra crossing ahead", "Steps now"]  # inside final_m: the last word only; the kerb is behind
-    assert announcer.due(0.5) == [] and announcer.due(math.nan) == []
+def test_after_a_reroute_next_to_a_feature_only_the_first_words_are_said():
+    cues = scheduler()
+    features = [_feature("crossing", 1.0, type="zebra"), _feature("steps", 1.5), _feature("kerb", -5.0, kerb="lowered")]
+    # inside final_m at once: "Steps ahead", not "Steps now" (never told of them); the kerb is behind
+    assert feature_texts(cues.route_cues(0.0, _Progress(0.0), features)) == ["Zebra crossing ahead", "Steps ahead"]
+    assert cues.route_cues(0.5, _Progress(0.5), features) == [] and cues.route_cues(1.0, _Progress(math.nan), features) == []
 
 
-def test_announcer_says_each_text_once_even_when_the_vip_steps_back():
-    announcer = FeatureAnnouncer([_feature("kerb", 20.0, kerb="raised")], lead_m=5.0, final_m=2.0)
-    assert announcer.due(10.0) == []
-    assert announcer.due(15.4) == ["Raised kerb in 5 m"]
-    assert announcer.due(14.0) == [] and announcer.due(19.0) == [] and announcer.due(25.0) == []
+def test_each_text_is_said_once_even_when_the_vip_steps_back():
+    cues = scheduler(lead_m=5.0, final_m=2.0)
+    kerb = [_feature("kerb", 20.0, kerb="raised")]
+    assert cues.route_cues(0.0, _Progress(10.0), kerb) == []
+    assert feature_texts(cues.route_cues(1.0, _Progress(15.4), kerb)) == ["Raised kerb in 5 m"]
+    for t, along in ((2.0, 14.0), (3.0, 19.0), (4.0, 25.0)):
+        assert cues.route_cues(t, _Progress(along), kerb) == []

@@ -73,9 +73,10 @@ def test_barriers_across_the_whole_way_request_a_reroute():
 
 
 def test_a_person_on_the_line_4_m_ahead_gets_a_way_round_only_with_the_walks_avoidance_distance():
-    """The paper's Algorithm 2 weighs obstacles within d' + d_buffer (2.72 m): a person standing on the
-    VIP's line 4 m ahead is not yet in it ("straight"); the walk's planner (avoid_within_m =
-    VipModel.avoidance_distance_m(), 4.5 m: the step aside after the 2 s reaction) sends the VIP round."""
+    """The paper's Algorithm 2 weighs obstacles within d' + d_buffer beyond the front of the body (3.23 m from
+    the heels): a person standing on the VIP's line 4 m ahead is not yet in it ("straight"); the walk's planner
+    (avoid_within_m = VipModel.avoidance_distance_m(), 5.0 m: the step aside after the 2 s reaction) sends the
+    VIP round."""
     from perception.local_planner import PlannerConfig
     from perception.vip_model import VipModel
     from sitl.world import SHIRT_COLOURS, Scenario, pedestrian, street
@@ -88,15 +89,15 @@ def test_a_person_on_the_line_4_m_ahead_gets_a_way_round_only_with_the_walks_avo
     paper = PerceptionPipeline(PipelineConfig(tracker="none")).process(frame).decision
     assert paper.heading is not None and paper.heading.name == "straight"
     vip = VipModel()
-    assert 4.4 < vip.avoidance_distance_m() < 4.6
+    assert 4.9 < vip.avoidance_distance_m() < 5.1
     walk = PerceptionPipeline(PipelineConfig(tracker="none", planner=PlannerConfig(avoid_within_m=vip.avoidance_distance_m())))
     decision = walk.process(frame).decision
-    # the centre partition is wide at 4 m: still "straight", but towards its free gap left of the person
+    # the person stands 0.1 m right of the VIP's line, in their lane: round them on the left (passing_side)
     assert decision.heading is not None and not decision.reroute
     assert decision.heading.angle_rad < -0.1 and abs(paper.heading.angle_rad) < 0.05
     from mission.cue_policy import _advice
 
-    assert _advice(decision) == "slightly left" and _advice(paper) == "straight"
+    assert _advice(decision) == "left" and _advice(paper) == "straight"
 
 
 def test_the_vip_is_found_by_the_vest_and_not_counted_as_an_obstacle():
@@ -156,3 +157,28 @@ def test_detector_person_containing_the_vest_is_the_vip_not_an_obstacle():
     assert obstacles == [other] and vip.box == (90, 70, 150, 240)
     vip, obstacles = _separate_vip(vest, [other])
     assert obstacles == [other] and vip.box == vest.box
+
+
+@pytest.mark.parametrize("east_m", [0.3, -0.3])
+def test_a_person_just_off_the_line_is_passed_on_the_side_the_vip_stands(east_m):
+    """A person 3 m ahead, 0.3 m beside the VIP's line: the way round is past their near edge (a 0.2 m step),
+    whatever Algorithm 1's depth ranking says; round the far side it is 0.8 m, and the crowd walk's VIP,
+    told "Go right" round a person standing on their right, walked into them."""
+    from mission.cue_policy import _advice
+    from perception.local_planner import PlannerConfig
+    from perception.vip_model import VipModel
+    from sitl.world import SHIRT_COLOURS, Scenario, parked_car, pedestrian, street
+
+    w = street()
+    w.add(pedestrian(3.0, east_m, SHIRT_COLOURS[0], name="person beside the line"))
+    # a car parked 6 m on, on the near edge's side: its partition's mean depth is the lower, so Algorithm 1
+    # alone sends the VIP round the far side
+    w.add(parked_car(6.0, -2.4 if east_m > 0 else 2.4))
+    scene = Scenario("person beside the line", w, 0.0, 0.0, (-3.0, 0.0, -3.5))
+    frame = SyntheticCamera(scene.world).render(scene.drone_position_ned_m, scene.drone_yaw_rad, (0.0, 0.0), 0.0, 0.0)
+    vip = VipModel()
+    config = PlannerConfig.for_guided_walk(vip, 2.0)
+    decision = PerceptionPipeline(PipelineConfig(tracker="none", planner=config)).process(frame).decision
+    away = "left" if east_m > 0 else "right"
+    assert decision.heading is not None and _advice(decision) == away, decision.reasons
+    assert any(f"the way round is on the {away}" in r for r in decision.reasons)
