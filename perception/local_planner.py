@@ -52,7 +52,7 @@ class PlannerConfig:
 
     n_partitions: int = 3  # Algorithm 1's left / centre / right; odd so the VIP's own partition is the centre
     vip: VipModel = field(default_factory=VipModel)  # the guided person (d', w): the one model the band reads too
-    warning_factor: float = 4.0  # warn at 4 d' (about 11 m): time to slow down before a danger stop is needed
+    warning_factor: float = 4.0  # warn at 4 times the danger distance (13 m; 15 m in the walk): time to slow down before a stop
     # Algorithm 2's strip ahead, metres: None is the danger zone's reach (VipModel.view_ahead_m); the guided walk
     # passes VipModel.avoidance_distance_m() (that plus the step aside), so the way round comes in time
     avoid_within_m: float | None = None

@@ -106,5 +106,6 @@ class VipModel:
         return self.view_ahead_m(walking_speed_m_s) + speed * self.t_sidestep_s
 
     def lookahead_m(self, walking_speed_m_s: float | None = None) -> float:
-        """d' + d_buffer, metres: the ground ahead of the VIP the drone must keep in view."""
+        """d' + d_buffer, metres: eq. 2 with the paper's buffer (the drone keeps this in view beyond the front of
+        the body, :meth:`view_ahead_m`; the cue's heading is aimed this far ahead)."""
         return self.safety_distance_m(walking_speed_m_s) * (1.0 + self.buffer_fraction)
