@@ -73,7 +73,7 @@ def test_barriers_across_the_whole_way_request_a_reroute():
 
 
 def test_a_person_on_the_line_4_m_ahead_gets_a_way_round_only_with_the_walks_avoidance_distance():
-    """The paper's Algorithm 2 weighs obstacles within d' + d_buffer beyond the front of the body (3.23 m from
+    """The paper's Algorithm 2 weighs obstacles within d' + d_buffer beyond the front of the body (3.22 m from
     the heels): a person standing on the VIP's line 4 m ahead is not yet in it ("straight"); the walk's planner
     (avoid_within_m = VipModel.avoidance_distance_m(), 5.0 m: the step aside after the 2 s reaction) sends the
     VIP round."""
