@@ -43,7 +43,7 @@ from controllers.mpc_constraints import band_parameters, linearise_keep_out
 from controllers.mpc_cost import yaw_references
 from controllers.mpc_layout import BAND_ROWS, pack_parameters
 from controllers.mpc_model import NU, NX, range_directions, rollout_matrices
-from controllers.mpc_solver import build_qp, make_qp_solver
+from controllers.mpc_solver import build_qp, make_qp_solver, solve_qp
 
 __all__ = ["BAND_ROWS", "KeepOutCircle", "MpcConfig", "MpcFollower", "MpcProblemInput", "MpcResult", "predict_vip_path"]
 
@@ -413,7 +413,9 @@ class MpcFollower:
             if self._lam_a is not None:
                 args["lam_a0"] = self._lam_a
                 args["lam_x0"] = self._lam_x
-        sol = self._solver(**args)
+        sol = solve_qp(self._solver, args)
+        if sol is None:  # a Ctrl-C OSQP caught, passed on (mpc_solver.solve_qp)
+            return {}, np.full(self._nz, np.nan), "interrupted (SIGINT)", False
         stats = self._solver.stats()
         zsol = np.asarray(sol["x"]).ravel()
         status_text = str(stats.get("return_status", ""))

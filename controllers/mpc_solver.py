@@ -10,6 +10,7 @@ solve with a fixed sparsity; a control step allocates no solver.  ``H`` depends 
 
 from __future__ import annotations
 
+import signal
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -27,7 +28,7 @@ from controllers.mpc_model import NX, dynamics, dynamics_defects, step_geometry
 if TYPE_CHECKING:
     from controllers.mpc import MpcConfig
 
-__all__ = ["QpProblem", "build_qp", "conic_options", "make_qp_solver"]
+__all__ = ["QpProblem", "build_qp", "conic_options", "make_qp_solver", "solve_qp"]
 
 
 @dataclass(frozen=True)
@@ -114,3 +115,26 @@ def conic_options(cfg: MpcConfig) -> dict[str, Any]:
 def make_qp_solver(cfg: MpcConfig, qp: QpProblem) -> ca.Function:
     """The conic solver for the QP's sparsity, built once per follower."""
     return ca.conic("mpc", cfg.qp_solver, {"h": qp.hess_sparsity, "a": qp.a_sparsity}, conic_options(cfg))
+
+
+# CasADi's wording when osqp_solve returns non-zero; after a successful setup OSQP (0.6 and 1.x)
+# returns non-zero from a solve only when its own SIGINT listener fired ("Solver interrupted").
+_OSQP_INTERRUPTED = "Problem in osqp_solve"
+
+
+def solve_qp(solver: ca.Function, args: dict[str, Any]) -> dict | None:
+    """One call of the conic solver; None when OSQP swallowed a Ctrl-C.
+
+    Why: OSQP installs its own SIGINT handler for the length of a solve and, when it fires,
+    stops and returns an error instead of passing the signal on.  A Ctrl-C that lands during a
+    solve (a few per cent of the walk loop's time) would reach the caller as a RuntimeError and
+    never reach the program's own SIGINT handler, which is the one that holds and lands.  So
+    the signal is raised again here, after OSQP has put the program's handler back, and the
+    step reports an unsolved QP (the follower takes its fallback plan for this one step)."""
+    try:
+        return solver(**args)
+    except RuntimeError as exc:
+        if _OSQP_INTERRUPTED not in str(exc):
+            raise
+        signal.raise_signal(signal.SIGINT)
+        return None

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
+import os
+import signal
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -183,3 +188,34 @@ def test_the_vip_prediction_carries_a_speed_change_on_for_a_while_and_never_back
     assert np.all(vel[:, 1] >= 0.0) and vel[-1, 1] == 0.0  # stops, never walks backwards
     _pos, vel, _psi = predict_vip_path(np.zeros(3), np.array([1.0, 0.0, 0.0]), 0.0, 0.0, t, math.radians(45), -0.8, 0.0)
     assert np.allclose(vel[:, 0], 1.0)  # switched off
+
+
+def test_a_ctrl_c_during_a_solve_reaches_the_programs_handler(mpc):
+    """OSQP catches SIGINT for the length of a solve and stops with an error; the follower must
+    pass the signal on (the walk's handler holds and lands) and take its fallback plan, not raise."""
+    sent, handled, statuses = 30, [], []
+
+    async def walk_loop() -> None:
+        asyncio.get_running_loop().add_signal_handler(signal.SIGINT, lambda: handled.append(1))
+        done = threading.Event()
+
+        def ctrl_c() -> None:
+            for _ in range(sent):
+                time.sleep(0.013)
+                os.kill(os.getpid(), signal.SIGINT)
+            done.set()
+
+        threading.Thread(target=ctrl_c, daemon=True).start()
+        try:
+            while not done.is_set():
+                mpc.reset()  # cold solves: the longest, so most signals land inside OSQP
+                statuses.append(mpc.solve(_input(0.0, [-6.0, 0.0, -7.0], [0.0, 0.0, 0.0], np.zeros(3), 0.0,
+                                                 [0.0, 0.0, 0.0], [1.2, 0.0, 0.0], 0.0)).message)
+        finally:  # every signal sent and handled before the handler goes (else one ends pytest)
+            done.wait(5.0)
+            await asyncio.sleep(0.05)  # the handler runs from the event loop
+            asyncio.get_running_loop().remove_signal_handler(signal.SIGINT)
+
+    asyncio.run(walk_loop())
+    assert len(handled) == sent
+    assert any("interrupted" in m for m in statuses), "no signal landed inside a solve: the test did not test"
