@@ -23,7 +23,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from perception.types import Level, LocalDecision, ObstacleAssessment
+from perception.types import SAME_OBSTACLE_M, Level, LocalDecision, ObstacleAssessment
 
 __all__ = ["CuePriority", "CueScheduler", "RouteCueLike", "RouteFeatureLike", "RouteProgressLike", "SpokenCue", "by_priority"]
 
@@ -126,12 +126,6 @@ def _finite(*values: float) -> bool:
     return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
 
 
-#: Without a tracker an obstacle is told apart by where it stands: seen again within this of where it was last
-#: seen, it is the same one.  A walker moves 0.7 m between two decisions at 2 Hz and the nearest part of a body
-#: shifts by its width; two people standing in a queue are about 1 m apart.  By kind alone, a crowd was one
-#: "person": after "Stop! Person 1.1 m ahead" the next person was not news for 10 s and was walked into.
-SAME_OBSTACLE_M = 1.0
-
 #: "straight" with the way's gap this far off the VIP's line (0.1 rad: 0.4 m at 4 m) is said as "slightly left/right":
 #: the centre partition is wide at a distance, and its free gap may pass beside what stands on the line
 BEAR_MIN_RAD = 0.1
@@ -165,16 +159,19 @@ class CueScheduler:
     an unchanged hazard is said again; ``forget_s``, how long a hazard may go
     unseen before it counts as gone (seen again later: announced again);
     ``warning_gap_s``, how long a warning that asks nothing new waits after
-    the last hazard cue (0: never).
+    the last hazard cue (0: never); ``danger_repeat_s``, how soon a danger
+    still in the VIP's lane is said again (inf: only after ``repeat_s``).
     """
 
     def __init__(self, *, lead_m: float, final_m: float, closer_by_m: float, repeat_s: float, forget_s: float,
-                 warning_gap_s: float = 0.0) -> None:
+                 warning_gap_s: float = 0.0, danger_repeat_s: float = math.inf) -> None:
         for name, value in (("lead_m", lead_m), ("final_m", final_m), ("closer_by_m", closer_by_m), ("repeat_s", repeat_s), ("forget_s", forget_s)):
             if not (_finite(value) and value > 0):
                 raise ValueError(f"CueScheduler {name} must be positive and finite, got {value!r}")
         if not (_finite(warning_gap_s) and warning_gap_s >= 0):
             raise ValueError(f"CueScheduler warning_gap_s must be finite and >= 0, got {warning_gap_s!r}")
+        if not (isinstance(danger_repeat_s, (int, float)) and danger_repeat_s > 0 and not math.isnan(danger_repeat_s)):
+            raise ValueError(f"CueScheduler danger_repeat_s must be positive (inf: never sooner than repeat_s), got {danger_repeat_s!r}")
         if final_m >= lead_m:
             raise ValueError(f"final_m ({final_m}) must be below lead_m ({lead_m})")
         self.lead_m = lead_m
@@ -183,6 +180,7 @@ class CueScheduler:
         self.repeat_s = repeat_s
         self.forget_s = forget_s
         self.warning_gap_s = warning_gap_s
+        self.danger_repeat_s = danger_repeat_s
         self._last_hazard: tuple[float, str | None] = (-math.inf, None)  # when the last hazard cue was said, its advice
         self._once: set[str] = set()
         self._route_said: set[str] = set()
@@ -258,8 +256,9 @@ class CueScheduler:
 
         News: an object not said before (or gone for ``forget_s``), another way
         round it (the planner's heading changed), a higher level (warning ->
-        danger), ``closer_by_m`` nearer than when last said, or ``repeat_s``
-        since it was last said.  A warning that asks for nothing new (the way
+        danger), ``closer_by_m`` nearer than when last said, ``repeat_s``
+        since it was last said, or a danger still in the VIP's lane
+        ``danger_repeat_s`` after it was said.  A warning that asks for nothing new (the way
         round as in the last hazard cue) waits ``warning_gap_s`` after that cue.  One obstacle per decision: a list of every car
         in view is more than anyone can act on in the time there is.
         """
@@ -314,7 +313,9 @@ class CueScheduler:
     def _hazard(self, time_s: float, key: str, o: ObstacleAssessment, advice: str | None) -> SpokenCue | None:
         rank = _LEVEL_RANK[o.level]
         said = self._hazards.get(key)
-        news = (said is None or rank > said.level_rank or advice != said.advice
+        # still in their way after the VIP had time to act on "Stop!": nobody stays stopped for ever, so say it again
+        blocking = o.level is Level.DANGER and o.in_lane and time_s - (said.said_s if said else -math.inf) >= self.danger_repeat_s
+        news = (said is None or rank > said.level_rank or advice != said.advice or blocking
                 or o.distance_m < said.distance_m - self.closer_by_m or time_s - said.said_s >= self.repeat_s)
         if not news:
             return None

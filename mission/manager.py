@@ -257,6 +257,10 @@ class ManagerConfig:
     # a warning that asks nothing new ("Person 9.8 m ahead.", the way round unchanged) waits this long after the last
     # hazard cue: a cue takes about 2 s to say, and in the crowd walk one came every 1.8 s (danger is never held)
     warning_gap_s: float = 3.0
+    # "Stop!" for a danger still in the VIP's lane is said again this soon: by then they should have acted on it (their
+    # reaction time, VipModel.t_react_s).  Said once, a VIP stood, then walked on into the person they had been warned
+    # of; said again 3 s on, the repeat was heard after they had walked on (crowded seed 0)
+    danger_repeat_s: float = 2.0
     fix_future_tolerance_s: float = 0.5  # a fix stamped later than now by more than this comes from another clock
 
     def __post_init__(self) -> None:
@@ -313,7 +317,8 @@ class WalkManager:
         self.config = config if config is not None else ManagerConfig()
         cfg = self.config
         self.cues = CueScheduler(lead_m=cfg.turn_lead_m, final_m=cfg.turn_final_m, closer_by_m=cfg.warning_closer_by_m,
-                                 repeat_s=cfg.warning_repeat_s, forget_s=cfg.warning_forget_s, warning_gap_s=cfg.warning_gap_s)
+                                 repeat_s=cfg.warning_repeat_s, forget_s=cfg.warning_forget_s, warning_gap_s=cfg.warning_gap_s,
+                                 danger_repeat_s=cfg.danger_repeat_s)
         self._state = WalkState.PREFLIGHT
         self._entered_s = 0.0
         self._last_time_s: float | None = None

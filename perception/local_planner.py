@@ -33,7 +33,17 @@ import numpy as np
 from perception.camera import CameraModel
 from perception.smoothing import DecisionSmoother
 from perception.tracking import ApproachRateEstimator
-from perception.types import Detection, Heading, Level, LocalDecision, Observation, ObstacleAssessment, RoadEdge
+from perception.types import (
+    SAME_OBSTACLE_M,
+    Detection,
+    Heading,
+    Level,
+    LocalDecision,
+    Observation,
+    ObstacleAssessment,
+    PassingSide,
+    RoadEdge,
+)
 from perception.vip_model import VipModel
 
 
@@ -261,8 +271,12 @@ def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_h
 def assess_obstacles(obs: Observation, vip: VipReference, config: PlannerConfig) -> list[tuple[ObstacleAssessment, float]]:
     """Every obstacle with its distance, level (danger/warning/clear) and depth."""
     out = []
+    right = np.array([-math.sin(obs.drone_yaw_rad), math.cos(obs.drone_yaw_rad)])
+    lane_half_m = config.vip.required_width_m / 2.0
     for det in obs.obstacles:
         distance, ahead, depth, ground_ne = obstacle_geometry(obs, det, vip, config.obstacle_min_height_m)
+        lateral = None if ground_ne is None else float((np.asarray(ground_ne) - vip.ground_ned_m[:2]) @ right)
+        in_lane = lateral is not None and math.isfinite(lateral) and abs(lateral) <= lane_half_m and ahead >= 0.0
         if ahead < -config.behind_tolerance_m:
             level = Level.CLEAR  # behind the VIP
         elif distance <= config.danger_distance_m:
@@ -271,7 +285,8 @@ def assess_obstacles(obs: Observation, vip: VipReference, config: PlannerConfig)
             level = Level.WARNING
         else:
             level = Level.CLEAR
-        out.append((ObstacleAssessment(det, distance, ahead, level, ground_ne_m=ground_ne), depth))
+        out.append((ObstacleAssessment(det, distance, ahead, level, ground_ne_m=ground_ne, lateral_m=lateral, in_lane=in_lane),
+                    depth))
     return out
 
 
@@ -390,33 +405,33 @@ def road_edge_check(road_mask: np.ndarray, vip_box: tuple[float, float, float, f
 DEAD_AHEAD_M = 0.05
 
 
-def passing_side(within: list[tuple[ObstacleAssessment, float]], vip: VipReference, yaw_rad: float, lane_half_m: float) -> int:
-    """Which way round the nearest obstacle in the VIP's lane: -1 left, +1 right, 0 either (or none in the lane).
+def passing_side(within: list[tuple[ObstacleAssessment, float]], lane_half_m: float, kept: PassingSide | None = None) -> PassingSide | None:
+    """Which way round the nearest obstacle in the VIP's lane (see :class:`PassingSide`); None with none in the lane.
 
     Algorithm 1 ranks the partitions by mean depth alone, so it may send the VIP round the far side of what
     stands in their way: "Go right" round a person 0.36 m right of the VIP's line walked them into that person
-    (a step past the near edge is 0.1 m, past the far one 0.8 m).  The lane is the width the VIP sweeps
-    (``lane_half_m`` each side); the side is the one the VIP already stands on, seen from the obstacle's nearest part.
+    (a step past the near edge is 0.1 m, past the far one 0.8 m).  The side is the one the VIP already stands
+    on, seen from the obstacle's nearest part.  ``kept``, the last decision's: while the same obstacle
+    (within :data:`SAME_OBSTACLE_M`) stays within half a lane (``lane_half_m / 2``) of the VIP's line, its way
+    round is kept.  Decided afresh each time, a person 0.1 m off the line was passed "left", "right", "left" as
+    the VIP swayed 0.3 m: the steps cancelled and the VIP walked into them.
     """
-    right = np.array([-math.sin(yaw_rad), math.cos(yaw_rad)])
-    in_lane = []
-    for a, _ in within:
-        if a.ground_ne_m is None or a.ahead_m < 0.0 or not all(math.isfinite(v) for v in a.ground_ne_m):
-            continue
-        lateral_m = float((np.asarray(a.ground_ne_m) - vip.ground_ned_m[:2]) @ right)
-        if abs(lateral_m) <= lane_half_m:
-            in_lane.append((a.ahead_m, lateral_m))
+    in_lane = [a for a, _ in within if a.in_lane and a.lateral_m is not None and a.ground_ne_m is not None]
     if not in_lane:
-        return 0
-    _, lateral_m = min(in_lane)
-    if abs(lateral_m) < DEAD_AHEAD_M:
-        return 0
-    return -1 if lateral_m > 0.0 else 1
+        return None
+    nearest = min(in_lane, key=lambda a: a.ahead_m)
+    lateral_m, where = float(nearest.lateral_m), nearest.ground_ne_m  # type: ignore[arg-type]
+    if (kept is not None and kept.side and abs(lateral_m) <= lane_half_m / 2.0
+            and math.hypot(where[0] - kept.ground_ne_m[0], where[1] - kept.ground_ne_m[1]) <= SAME_OBSTACLE_M):
+        return PassingSide(kept.side, where)
+    side = 0 if abs(lateral_m) < DEAD_AHEAD_M else (-1 if lateral_m > 0.0 else 1)
+    return PassingSide(side, where)
 
 
 # --- Algorithm 1 ---------------------------------------------------------------------
-def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()) -> LocalDecision:
-    """Algorithm 1 (with 2 and 3) on one observation; no memory across frames."""
+def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig(), kept_side: PassingSide | None = None) -> LocalDecision:
+    """Algorithm 1 (with 2 and 3) on one observation; its only memory is ``kept_side``, the way round the
+    obstacle in the VIP's lane the last decision chose (:func:`passing_side`)."""
     cam = obs.camera
     reasons: list[str] = []
     obs = _without_garbage(obs, reasons)
@@ -445,7 +460,8 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
     # Before all that: round an obstacle in the VIP's lane, the side they already stand on, then straight on
     # (the centre's gap may pass either side), and the far side last.
     centre = config.n_partitions // 2
-    side = passing_side(within, vip, obs.drone_yaw_rad, config.vip.required_width_m / 2.0)
+    passing = passing_side(within, config.vip.required_width_m / 2.0, kept_side)
+    side = passing.side if passing is not None else 0
     order = sorted(range(config.n_partitions), key=lambda j: ((j - centre) * side < 0, side != 0 and j == centre,
                                                               -round(h_mean[j] if math.isfinite(h_mean[j]) else -1.0, 2),
                                                               -round(free.widths_m[j], 2), abs(j - centre)))
@@ -489,6 +505,7 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
         partition_free_width_m=free.widths_m,
         vip_visible=vip.visible,
         time_s=obs.time_s,
+        passing=passing,
     )
 
 
@@ -545,9 +562,11 @@ class LocalPlanner:
         self.config = config
         self._smoother = DecisionSmoother(config.hysteresis_frames)
         self._rates = ApproachRateEstimator(config.approach_rate_smoothing)
+        self._passing: PassingSide | None = None
 
     def step(self, obs: Observation) -> LocalDecision:
-        raw = obstacle_avoidance(obs, self.config)
+        raw = obstacle_avoidance(obs, self.config, self._passing)
+        self._passing = raw.passing
         for a in raw.obstacles:
             if a.detection.track_id is not None and math.isfinite(a.distance_m):
                 a.approach_rate_m_s = self._rates.update(a.detection.track_id, a.distance_m, obs.time_s)
@@ -557,3 +576,4 @@ class LocalPlanner:
     def reset(self) -> None:
         self._smoother = DecisionSmoother(self.config.hysteresis_frames)
         self._rates = ApproachRateEstimator(self.config.approach_rate_smoothing)
+        self._passing = None

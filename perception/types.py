@@ -91,6 +91,23 @@ class Observation:
         return float(-self.drone_position_ned_m[2])
 
 
+#: Without a tracker an obstacle is told apart by where it stands: seen again within this of where it was last
+#: seen, it is the same one.  A walker moves 0.7 m between two decisions at 2 Hz and the nearest part of a body
+#: shifts by its width; two people standing in a queue are about 1 m apart.  By kind alone, a crowd was one
+#: "person": after "Stop! Person 1.1 m ahead" the next person was not news for 10 s and was walked into.
+SAME_OBSTACLE_M = 1.0
+
+
+@dataclass(frozen=True)
+class PassingSide:
+    """The way round the nearest obstacle in the VIP's lane (-1 left, +1 right, 0 either) and where that
+    obstacle's nearest part stands ((north, east), the vehicle's local frame): what the planner keeps from one
+    decision to the next, so the way round one obstacle does not flip with the VIP's sway."""
+
+    side: int
+    ground_ne_m: tuple[float, float]
+
+
 @dataclass
 class ObstacleAssessment:
     """One obstacle judged against the VIP: how far, how fast it closes, how urgent."""
@@ -103,6 +120,10 @@ class ObstacleAssessment:
     # where the obstacle's nearest part stands, (north, east) metres in the vehicle's local frame: without a
     # tracker this is what tells two people apart (the cues say each person once, not "a person" once)
     ground_ne_m: tuple[float, float] | None = None
+    # that part's offset right of the VIP's line (left: negative), metres; None without a ground position
+    lateral_m: float | None = None
+    # its nearest part within the width the VIP sweeps (VipModel.required_width_m): it is in their way
+    in_lane: bool = False
 
     def to_json(self) -> dict:
         out = self.detection.to_json()
@@ -112,6 +133,8 @@ class ObstacleAssessment:
             level=self.level.value,
             approach_rate_m_s=None if self.approach_rate_m_s is None else round(self.approach_rate_m_s, 2),
             ground_ne_m=None if self.ground_ne_m is None else [round(float(v), 2) for v in self.ground_ne_m],
+            lateral_m=None if self.lateral_m is None else round(self.lateral_m, 2),
+            in_lane=self.in_lane,
         )
         return out
 
@@ -169,6 +192,7 @@ class LocalDecision:
     partition_free_width_m: list[float] = field(default_factory=list)
     vip_visible: bool = True
     time_s: float = 0.0
+    passing: PassingSide | None = None  # the way round the nearest obstacle in the VIP's lane, if any
 
     @property
     def road_edge_warning(self) -> bool:

@@ -663,6 +663,28 @@ def test_a_warning_that_asks_nothing_new_waits_for_the_last_cue_to_be_said():
     assert said(4.5, person(2, 7.0), advice="right") == ["Person 7.0 m ahead. Go right."]  # still news 3 s on
 
 
+def test_a_danger_still_in_the_vips_way_is_said_again_after_they_had_time_to_act():
+    """"Stop! Person 1.1 m ahead." said once: the VIP stood, then walked on into that person 4.5 s later
+    (crowded seed 1).  Still in their lane ``danger_repeat_s`` on, it is said again; beside them, it is not."""
+    cfg = ManagerConfig()
+    cues = CueScheduler(lead_m=cfg.turn_lead_m, final_m=cfg.turn_final_m, closer_by_m=cfg.warning_closer_by_m,
+                        repeat_s=cfg.warning_repeat_s, forget_s=cfg.warning_forget_s, danger_repeat_s=cfg.danger_repeat_s)
+
+    def person(distance_m: float, in_lane: bool) -> ObstacleAssessment:
+        return replace(car(distance_m, kind="person", track_id=7), in_lane=in_lane)
+
+    def said(t: float, o: ObstacleAssessment) -> list[str]:
+        return [c.text for c in cues.hazard_cues(t, decision(t, o, advice="right"))]
+
+    assert said(0.0, person(1.1, True)) == ["Stop! Person 1.1 m ahead. Go right."]
+    assert said(0.5 * cfg.danger_repeat_s, person(1.1, True)) == []
+    assert said(cfg.danger_repeat_s, person(1.0, True)) == ["Stop! Person 1.0 m ahead. Go right."]
+    # stepped out of their way: passing beside the person is not a reason to stop again
+    assert said(2.0 * cfg.danger_repeat_s + 0.1, person(0.8, False)) == []
+    with pytest.raises(ValueError, match="danger_repeat_s"):
+        CueScheduler(lead_m=12.0, final_m=3.0, closer_by_m=1.5, repeat_s=10.0, forget_s=5.0, danger_repeat_s=float("nan"))
+
+
 def test_road_edge_warning_once_per_interval():
     cues = scheduler()
     edge = [RoadEdge("left", (0.0, 0.0, 10.0, 10.0), 20.0, True)]
