@@ -155,7 +155,7 @@ class GuideReport:
             return round(v, 3) if math.isfinite(v) else None
 
         # measured only where the truth is known (buddydrone simulate): a real walk reports them as null
-        truth = {"vip_collisions": None, "min_clearance_m": None, "vip_in_image_share": None}
+        truth = {"vip_collisions": None, "collision_events": None, "min_clearance_m": None, "vip_in_image_share": None}
         truth.update(self.ground_truth)
         truth["cue_latency_s"] = self.cue_latency.get("median_s")  # None without a camera: no warnings to time
         truth["cue_latency"] = self.cue_latency

@@ -572,15 +572,16 @@ class RouteScene:
             raise ValueError(f"time_s must be finite, got {time_s!r}")
         return float(time_s)
 
-    def obstacle_footprints(self, time_s: float | None = None) -> list[Footprint]:
-        """Every obstacle's footprint in the walk's local NE frame (walking pedestrians: where they are at ``time_s``).
+    def obstacle_footprints(self, time_s: float | None = None, give_way_to_ne_m: np.ndarray | None = None) -> list[Footprint]:
+        """Every obstacle's footprint in the walk's local NE frame (walking pedestrians: where they are at ``time_s``,
+        stepped aside for a VIP at ``give_way_to_ne_m`` if given, see :meth:`walking_positions_ne_m`).
 
         Parked cars and barriers: their body's rectangle (rotated with their leg); tree trunks and
         pedestrians: circles; foliage: the disc where it hangs below the VIP's head, only if it does.
         """
         out = list(self._static_fp)
         if self.walking:
-            ne = self.walking_positions_ne_m(self._need_time(time_s))
+            ne = self.walking_positions_ne_m(self._need_time(time_s), give_way_to_ne_m)
             base = len(self.obstacles)
             for i in range(len(ne)):
                 out.append(Footprint(base + int(i), "walking pedestrian", "walking person", "circle",
@@ -624,13 +625,16 @@ class RouteScene:
 
     def nearest_obstacle(self, vip_ne_m, body_radius_m: float | None = None, *,
                          time_s: float | None = None) -> tuple[float, Footprint | None]:
-        """(clearance_m, the footprint it is measured to) for one VIP position; (inf, None) with no obstacle."""
+        """(clearance_m, the footprint it is measured to) for one VIP position; (inf, None) with no obstacle.
+
+        The same distances as :meth:`clearance_m` (the walking pedestrians give way to this VIP)."""
         radius = VIP_BODY_RADIUS_M if body_radius_m is None else float(body_radius_m)
-        d = self._distances(np.asarray(vip_ne_m, dtype=float).reshape(1, -1)[:, :2], time_s)[0]
+        vip = np.asarray(vip_ne_m, dtype=float).reshape(-1)[:2]
+        d = self._distances(vip.reshape(1, 2), time_s, vip)[0]
         if not len(d):
             return math.inf, None
         k = int(np.argmin(d))
-        return float(d[k] - radius), self.obstacle_footprints(time_s)[k]
+        return float(d[k] - radius), self.obstacle_footprints(time_s, vip)[k]
 
     def counts(self) -> dict[str, int]:
         """How many obstacles of each kind the scene holds."""

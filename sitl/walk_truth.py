@@ -48,6 +48,8 @@ class WalkTruth:
         self.vip_model = vip_model or VipModel()
         self.period_s = 1.0 / rate_hz
         self.samples: list[TruthSample] = []
+        self.contacts: list[dict] = []  # each collision as it began (see _contact)
+        self._touching = False
         self._stop = asyncio.Event()
 
     def stop(self) -> None:
@@ -67,6 +69,10 @@ class WalkTruth:
         s = TruthSample(time_s, (float(ne[0]), float(ne[1])), tuple(float(v) for v in position), clearance,  # type: ignore[arg-type]
                         bool(self.guiding() and self.vip.walking and not self.vip.finished), in_image)
         self.samples.append(s)
+        if s.guiding:  # one collision per contact, however long it lasts; told while the scene is the one touched
+            if s.clearance_m <= 0.0 and not self._touching:
+                self.contacts.append(self._contact(s))
+            self._touching = s.clearance_m <= 0.0
         return s
 
     async def run(self, clock: Clock) -> None:
@@ -78,24 +84,30 @@ class WalkTruth:
     def figures(self) -> dict:
         guided = [s for s in self.samples if s.guiding]
         clear = np.array([s.clearance_m for s in guided], float)
-        collisions = 0
-        touching = False
-        for c in clear:  # one collision per contact, however long it lasts
-            if c <= 0.0 and not touching:
-                collisions += 1
-            touching = c <= 0.0
+        contacts = self.contacts
         finite = clear[np.isfinite(clear)]
         # in view from the moment the camera first has the VIP: the drone takes off beside the VIP and
         # looks down past them for the first second or two of guiding (the band is judged after settling too)
         first = next((i for i, s in enumerate(guided) if s.vip_in_image), None)
         viewed = guided[first:] if first is not None else []
         return {
-            "vip_collisions": collisions,
+            "vip_collisions": len(contacts),
+            "collision_events": contacts,
             "min_clearance_m": round(float(finite.min()), 3) if finite.size else None,
             "vip_in_image_share": round(float(np.mean([s.vip_in_image for s in viewed])), 4) if viewed else 0.0,
             "vip_first_in_image_after_s": round(guided[first].time_s - guided[0].time_s, 2) if first is not None else None,
             "truth_samples": len(guided),
             "walked_truth_m": round(self.vip.walked_m, 1),
+        }
+
+    def _contact(self, s: TruthSample) -> dict:
+        """One collision as a researcher asks of it: when, where, and what the VIP touched (match the cues by time)."""
+        _gap, what = self.frames.scene.nearest_obstacle(s.vip_ne_m, time_s=s.time_s)  # clearance_m's own distances
+        return {
+            "time_s": round(s.time_s, 2),
+            "vip_ne_m": [round(v, 2) for v in s.vip_ne_m],
+            "obstacle": None if what is None else {"kind": what.kind, "name": what.name, "moving": what.moving,
+                                                   "centre_ne_m": [round(v, 2) for v in what.centre_ne_m]},
         }
 
     def clearance_series(self) -> tuple[np.ndarray, np.ndarray]:

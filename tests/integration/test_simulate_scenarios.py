@@ -50,7 +50,10 @@ ALLOWED_COLLISIONS = {"footpath": 0, "parked-cars": 0, "crowded": 6, "random": 6
 
 def _judge(data: dict, scenario: str) -> None:
     assert data["arrived"] and data["end_state"] == "done", data["end_reason"]
-    assert data["vip_collisions"] <= ALLOWED_COLLISIONS[scenario], data["min_clearance_m"]
+    assert data["vip_collisions"] <= ALLOWED_COLLISIONS[scenario], data["collision_events"]
+    # each collision says when and what was touched (a parked car, a standing or a walking person, a tree)
+    assert len(data["collision_events"]) == data["vip_collisions"]
+    assert all(e["obstacle"] is not None and e["obstacle"]["kind"] for e in data["collision_events"])
     if ALLOWED_COLLISIONS[scenario] == 0:
         assert data["min_clearance_m"] > 0.0
     assert data["in_band_share"] >= 0.95

@@ -273,6 +273,11 @@ def test_people_walking_past_give_way_to_the_vip():
     assert min(gaps) > 0.4  # 1 m between centres when level: 1.0 - 0.25 - 0.22
     blind = [float(np.hypot(*(scene.walking_positions_ne_m(t)[0] - vip))) - 0.22 - 0.25 for t in np.arange(0.0, 20.0, 0.05)]
     assert min(blind) < 0.0
+    # what a collision report names is measured as the clearance is: to where they stepped aside, not their blind lane
+    for t in np.arange(8.0, 12.0, 0.5):
+        gap, what = scene.nearest_obstacle(vip, time_s=t)
+        assert gap == pytest.approx(scene.clearance_m(vip, time_s=t)) and what.moving
+        assert float(np.hypot(*(np.asarray(what.centre_ne_m) - vip))) - 0.22 - 0.25 == pytest.approx(gap)
 
 
 # --- the walker: hearing with a reaction time --------------------------------------------------------------------
