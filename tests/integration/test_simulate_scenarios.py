@@ -44,7 +44,9 @@ def _walk(tmp_path, scenario: str, instance: int, **kwargs) -> dict:
 #: seeds 0-3 now 1-5, random 0-3): each collision left is marked in clearance.png with the warning before it.  The bound
 #: keeps that from growing.  The walk in lockstep is not bit-for-bit repeatable (telemetry reaches the loop through
 #: MAVSDK's threads in wall time, and offboard is entered at real pace): road-closure's 411 m with seed 0 touched
-#: 1, 2 and 5 times in three runs of the same code.
+#: 1, 2 and 5 times in three runs of the same code.  With the way round kept and "Stop!" repeated while a danger stays in
+#: the VIP's lane: crowded 4, 1, 1, 2 and random 2, 0, 5, 0 (seeds 0-3; 4, 4, 1, 1 and 2, 0, 2, 0 before, same session);
+#: walk.json's collision_events names what each one touched (standing people, nearly all).
 ALLOWED_COLLISIONS = {"footpath": 0, "parked-cars": 0, "crowded": 6, "random": 6, "road-closure": 6}
 
 
