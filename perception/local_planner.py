@@ -225,10 +225,38 @@ def vip_reference(obs: Observation) -> VipReference:
     return VipReference(point, depth, (u, v), visible)
 
 
+@dataclass(frozen=True)
+class ObstacleGeometry:
+    """Where an obstacle's nearest part is, in the VIP's frame (the drone's heading forward, its right right).
+
+    ``distance_m``: horizontal, from the VIP's feet; ``ahead_m`` and ``lateral_m``: that offset along the
+    heading and to its right; ``depth_m``: along the camera's ray; ``ground_ne_m``: its (north, east),
+    None (and the rest infinite or NaN) when the box's foot is above the horizon.
+    """
+
+    distance_m: float
+    ahead_m: float
+    lateral_m: float
+    depth_m: float
+    ground_ne_m: tuple[float, float] | None
+
+    @classmethod
+    def of_point(cls, point_ne_m: np.ndarray, depth_m: float, vip: VipReference, yaw_rad: float) -> ObstacleGeometry:
+        """The one definition of the VIP's frame: ``point_ne_m`` relative to the VIP's feet, heading ``yaw_rad``."""
+        rel = np.asarray(point_ne_m[:2], dtype=float) - vip.ground_ned_m[:2]
+        forward = np.array([math.cos(yaw_rad), math.sin(yaw_rad)])
+        right = np.array([-math.sin(yaw_rad), math.cos(yaw_rad)])
+        return cls(float(np.hypot(rel[0], rel[1])), float(rel @ forward), float(rel @ right), float(depth_m),
+                   (float(point_ne_m[0]), float(point_ne_m[1])))
+
+
+#: No ground position: the box's foot is above the horizon.
+_NOWHERE = ObstacleGeometry(float("inf"), float("inf"), float("nan"), float("nan"), None)
+
+
 def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_height_m: float,
-                      max_points: int = 800) -> tuple[float, float, float, tuple[float, float] | None]:
-    """(distance to the VIP, distance ahead of the VIP, depth, ground (north, east)) of an obstacle's nearest part,
-    metres (the ground position None when the box's foot is above the horizon).
+                      max_points: int = 800) -> ObstacleGeometry:
+    """Where an obstacle's nearest part is, relative to the VIP (:class:`ObstacleGeometry`).
 
     Back-projects the obstacle's pixels (its mask, else its box) with the
     metric depth (about ``max_points`` of them), keeps points higher than ``min_height_m`` above the ground
@@ -240,7 +268,6 @@ def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_h
     x1, y1, x2, y2 = (int(round(c)) for c in det.box)
     x1, y1 = max(0, x1), max(0, y1)
     x2, y2 = min(cam.width_px, max(x2, x1 + 1)), min(cam.height_px, max(y2, y1 + 1))
-    forward = np.array([math.cos(obs.drone_yaw_rad), math.sin(obs.drone_yaw_rad)])
     # About max_points samples per obstacle, whatever its size on screen.
     stride_px = max(1, int(math.ceil(math.sqrt((x2 - x1) * (y2 - y1) / max_points))))
     if obs.depth_m is not None:
@@ -257,36 +284,33 @@ def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_h
             if raised.any():
                 points, depth = points[raised], depth[raised]
                 rel = points[:, :2] - vip.ground_ned_m[:2]
-                dist = np.hypot(rel[:, 0], rel[:, 1])
-                i = int(np.argmin(dist))
-                return float(dist[i]), float(rel[i] @ forward), float(depth[i]), (float(points[i, 0]), float(points[i, 1]))
+                i = int(np.argmin(np.hypot(rel[:, 0], rel[:, 1])))
+                return ObstacleGeometry.of_point(points[i], float(depth[i]), vip, obs.drone_yaw_rad)
     hit = ground_point(cam, 0.5 * (x1 + x2), float(y2), obs.drone_position_ned_m, obs.drone_yaw_rad)
     if hit is None:
-        return float("inf"), float("inf"), float("nan"), None
-    point, depth = hit
-    rel = point[:2] - vip.ground_ned_m[:2]
-    return float(np.hypot(*rel)), float(rel @ forward), depth, (float(point[0]), float(point[1]))
+        return _NOWHERE
+    foot, foot_depth_m = hit
+    return ObstacleGeometry.of_point(foot, float(foot_depth_m), vip, obs.drone_yaw_rad)
 
 
 def assess_obstacles(obs: Observation, vip: VipReference, config: PlannerConfig) -> list[tuple[ObstacleAssessment, float]]:
     """Every obstacle with its distance, level (danger/warning/clear) and depth."""
     out = []
-    right = np.array([-math.sin(obs.drone_yaw_rad), math.cos(obs.drone_yaw_rad)])
     lane_half_m = config.vip.required_width_m / 2.0
     for det in obs.obstacles:
-        distance, ahead, depth, ground_ne = obstacle_geometry(obs, det, vip, config.obstacle_min_height_m)
-        lateral = None if ground_ne is None else float((np.asarray(ground_ne) - vip.ground_ned_m[:2]) @ right)
-        in_lane = lateral is not None and math.isfinite(lateral) and abs(lateral) <= lane_half_m and ahead >= 0.0
-        if ahead < -config.behind_tolerance_m:
+        g = obstacle_geometry(obs, det, vip, config.obstacle_min_height_m)
+        lateral = g.lateral_m if g.ground_ne_m is not None else None
+        in_lane = lateral is not None and math.isfinite(lateral) and abs(lateral) <= lane_half_m and g.ahead_m >= 0.0
+        if g.ahead_m < -config.behind_tolerance_m:
             level = Level.CLEAR  # behind the VIP
-        elif distance <= config.danger_distance_m:
+        elif g.distance_m <= config.danger_distance_m:
             level = Level.DANGER
-        elif distance <= config.warning_distance_m:
+        elif g.distance_m <= config.warning_distance_m:
             level = Level.WARNING
         else:
             level = Level.CLEAR
-        out.append((ObstacleAssessment(det, distance, ahead, level, ground_ne_m=ground_ne, lateral_m=lateral, in_lane=in_lane),
-                    depth))
+        out.append((ObstacleAssessment(det, g.distance_m, g.ahead_m, level, ground_ne_m=g.ground_ne_m, lateral_m=lateral,
+                                       in_lane=in_lane), g.depth_m))
     return out
 
 
@@ -421,6 +445,7 @@ def passing_side(within: list[tuple[ObstacleAssessment, float]], lane_half_m: fl
         return None
     nearest = min(in_lane, key=lambda a: a.ahead_m)
     lateral_m, where = float(nearest.lateral_m), nearest.ground_ne_m  # type: ignore[arg-type]
+    assert where is not None  # the filter above
     if (kept is not None and kept.side and abs(lateral_m) <= lane_half_m / 2.0
             and math.hypot(where[0] - kept.ground_ne_m[0], where[1] - kept.ground_ne_m[1]) <= SAME_OBSTACLE_M):
         return PassingSide(kept.side, where)
