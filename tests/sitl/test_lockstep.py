@@ -69,7 +69,7 @@ def test_the_mock_waits_for_a_slow_loop_and_its_telemetry_still_parses():
         held = clock.now()
         time.sleep(0.3)
         assert clock.now() - held <= ap.dt_s + 1e-6  # no grant, not stale yet: held
-        time.sleep(1.0)
+        time.sleep(1.5)  # stale after 1.0 s; then 0.8 s free: 40 s at 50x, > 5 s even with the mock at a fifth of its pace
         assert clock.now() - held > 5.0  # the grant went stale: time runs free at the ceiling again
         assert gate.stalls == 1
         # bundled datagrams (several messages in one) parse as PX4's do in any MAVLink client
