@@ -119,7 +119,7 @@ class GuidedWalk:
         from perception.pipeline import PerceptionPipeline, PipelineConfig
         from sitl import MockAutopilot, SitlConfig
         from sitl.lockstep import LockstepGate
-        from sitl.route_scene import RouteScene
+        from sitl.route_scene import RouteScene, footpath_lateral_range_m
         from sitl.sim_clock import LockstepClock, MockClock
         from sitl.simulated_vip import SimulatedVip
         from sitl.synthetic_frames import SyntheticFrames
@@ -165,7 +165,8 @@ class GuidedWalk:
         world = self.scenario
         vip = SimulatedVip(self.frame, others, self._path_ne(self.route), port, speed_m_s=cfg.vip.walking_speed_m_s,
                            imperfection=world.imperfection, seed=world.seed, vip=cfg.vip, fix_rate_hz=cfg.vip_fix_rate_hz,
-                           walk_when=guiding, ground_altitude_amsl_m=cfg.ground_altitude_amsl_m)
+                           walk_when=guiding, ground_altitude_amsl_m=cfg.ground_altitude_amsl_m,
+                           footpath_m=footpath_lateral_range_m(cfg.vip.body_radius_m))
         closures_ne = [tuple(float(v) for v in self.frame.to_ned(lat, lon)[:2]) for lat, lon in self.closures]
         frames = SyntheticFrames(vip, drone_pose, lambda path, version: RouteScene(
             path, camera, seed=world.seed + version, closures_ne_m=closures_ne, mix=world.obstacles, vip=cfg.vip), camera)

@@ -64,7 +64,8 @@ from sitl.world import (
     tree,
 )
 
-__all__ = ["LAYOUT", "VIP_BODY_RADIUS_M", "WALK_WRAP_MARGIN_M", "Footprint", "ObstacleMix", "RouteScene", "SceneObstacle", "WalkingPedestrian"]
+__all__ = ["LAYOUT", "VIP_BODY_RADIUS_M", "WALK_WRAP_MARGIN_M", "Footprint", "ObstacleMix", "RouteScene", "SceneObstacle", "WalkingPedestrian",
+           "footpath_lateral_range_m"]
 
 LAYOUT = StreetLayout(road_east_min_m=-8.0, kerb_east_m=-2.0, footpath_east_max_m=2.5)
 
@@ -73,6 +74,17 @@ LAYOUT = StreetLayout(road_east_min_m=-8.0, kerb_east_m=-2.0, footpath_east_max_
 #: width a walker with a long cane sweeps, not the body).  The VIP the camera draws (``sitl.world.vip``)
 #: has a 0.22 m torso.
 VIP_BODY_RADIUS_M = VipModel().body_radius_m
+
+
+def footpath_lateral_range_m(body_radius_m: float = VIP_BODY_RADIUS_M) -> tuple[float, float]:
+    """Where the VIP's body centre can stand across the footpath: (left, right) offsets from the route's line,
+    metres, right positive (``RouteWalker(footpath_m=...)``).
+
+    The route's line runs along the footpath of :data:`LAYOUT`: the kerb's top edge on the left, the verge on
+    the right, each less the body's radius, so a VIP told "Go left" again and again ends at the kerb, not in
+    the road (Algorithm 3 warns them there).
+    """
+    return (LAYOUT.kerb_east_m + LAYOUT.kerb_width_m + body_radius_m, LAYOUT.footpath_east_max_m - body_radius_m)
 #: No obstacle within this distance of the route's start (the VIP and the drone start there).
 START_CLEAR_M = 5.0
 #: A leg's street shows the other legs' obstacles from this far behind its start to this far

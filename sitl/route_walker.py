@@ -169,11 +169,20 @@ class RouteWalker:
 
     def __init__(self, path_ne_m: np.ndarray, speed_m_s: float = 1.2, max_side_step_m: float = 0.8,
                  side_step_time_constant_s: float = 1.0, *, imperfection: WalkerImperfection | None = None,
-                 seed: int | None = 0, vip: VipModel | None = None) -> None:
+                 seed: int | None = 0, vip: VipModel | None = None, footpath_m: tuple[float, float] | None = None) -> None:
         if not (math.isfinite(speed_m_s) and 0.1 <= speed_m_s <= 3.0):
             raise ValueError(f"walking speed must be within [0.1, 3] m/s, got {speed_m_s}")
         self.speed_m_s = float(speed_m_s)
         self.max_side_step_m = float(max_side_step_m)
+        if footpath_m is not None:
+            left, right = (float(v) for v in footpath_m)
+            if not (math.isfinite(left) and math.isfinite(right) and left <= 0.0 <= right):
+                raise ValueError(f"footpath_m must be finite (left, right) offsets with the line between them, got {footpath_m!r}")
+            footpath_m = (left, right)
+        # (left, right) offsets of the line the body centre stays within (None: +-max_side_step_m for a cue's step,
+        # the drift on its own): a VIP steps where they are told, as far as the footpath goes, and their cane keeps
+        # them off the road and the verge
+        self.footpath_m = footpath_m
         self.side_step_time_constant_s = float(side_step_time_constant_s)
         self.imperfection = imperfection if imperfection is not None else WalkerImperfection()
         imp = self.imperfection
@@ -214,9 +223,14 @@ class RouteWalker:
 
     # --- cues --------------------------------------------------------------------------
     def side_step(self, offset_m: float) -> None:
-        """Move to ``offset_m`` right of the path (negative: left), within ``max_side_step_m``."""
+        """Move to ``offset_m`` right of the path (negative: left), within ``max_side_step_m`` (or the footpath)."""
         if math.isfinite(offset_m):
-            self._offset_target_m = max(-self.max_side_step_m, min(self.max_side_step_m, offset_m))
+            left, right = self._side_limits_m
+            self._offset_target_m = max(left, min(right, offset_m))
+
+    @property
+    def _side_limits_m(self) -> tuple[float, float]:
+        return self.footpath_m if self.footpath_m is not None else (-self.max_side_step_m, self.max_side_step_m)
 
     @property
     def side_step_target_m(self) -> float:
@@ -236,7 +250,8 @@ class RouteWalker:
         ``cue_stop_s`` (a later "stop" prolongs it), "go" ends a cue's stop
         (not :meth:`stop_for`'s, nor a stop of their own), "left"/"right" move
         the side-step target by ``cue_side_step_m`` (capped at
-        ``max_side_step_m``), "centre" brings it back to the path's line.
+        ``max_side_step_m``, or at the footpath's edge when ``footpath_m`` is given),
+        "centre" brings it back to the path's line.
         """
         actions = parse_cue(text)
         if not actions:
@@ -360,6 +375,8 @@ class RouteWalker:
         centre, heading = self._point(self.along_m)
         right = np.array([-math.sin(heading), math.cos(heading)])
         lateral = self._offset_m + self._drift_m
+        if self.footpath_m is not None:
+            lateral = max(self.footpath_m[0], min(self.footpath_m[1], lateral))
         ne = centre + lateral * right
         position = np.array([ne[0], ne[1], 0.0])
         if self._last_position is not None and dt_s > 0:

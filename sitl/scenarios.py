@@ -39,7 +39,7 @@ import numpy as np
 from flightstack.local_frame import LocalFrame
 from perception.camera import CameraModel
 from perception.vip_model import VipModel
-from sitl.route_scene import ObstacleMix, RouteScene
+from sitl.route_scene import ObstacleMix, RouteScene, footpath_lateral_range_m
 from sitl.route_walker import RouteWalker, WalkerImperfection
 
 __all__ = ["DEFAULT_DESTINATION", "DEFAULT_START", "ROAD_CLOSURE", "SCENARIOS", "SCENARIO_NAMES", "WalkRoute", "WalkScenario",
@@ -101,9 +101,11 @@ class WalkScenario:
 
     def route_walker(self, path_ne_m: np.ndarray, speed_m_s: float | None = None, *, vip: VipModel | None = None,
                      seed: int | None = None, **kwargs) -> RouteWalker:
-        """The simulated VIP on ``path_ne_m`` at ``speed_m_s`` (default ``vip.walking_speed_m_s``), with this imperfection."""
+        """The simulated VIP on ``path_ne_m`` at ``speed_m_s`` (default ``vip.walking_speed_m_s``), with this imperfection,
+        on the scene's footpath (:func:`sitl.route_scene.footpath_lateral_range_m`)."""
         vip = vip or VipModel()
         speed = vip.walking_speed_m_s if speed_m_s is None else float(speed_m_s)
+        kwargs.setdefault("footpath_m", footpath_lateral_range_m(vip.body_radius_m))
         return RouteWalker(path_ne_m, speed, imperfection=self.imperfection, seed=self.seed if seed is None else int(seed),
                            vip=vip, **kwargs)
 

@@ -40,13 +40,15 @@ class SimulatedVip:
     def __init__(self, frame: LocalFrame, clock: Clock, path_ne_m: np.ndarray, port: int, *, speed_m_s: float = 1.2,
                  imperfection: WalkerImperfection | None = None, seed: int = 0, vip: VipModel | None = None,
                  fix_rate_hz: float = 10.0, step_hz: float = 20.0,
-                 walk_when: Callable[[], bool] = lambda: True, ground_altitude_amsl_m: float = 0.0, system_id: int = 200) -> None:
+                 walk_when: Callable[[], bool] = lambda: True, ground_altitude_amsl_m: float = 0.0, system_id: int = 200,
+                 footpath_m: tuple[float, float] | None = None) -> None:
         if not (math.isfinite(fix_rate_hz) and 0.2 <= fix_rate_hz <= 50.0):
             raise ValueError(f"fix_rate_hz must be within [0.2, 50], got {fix_rate_hz}")
         self.frame = frame
         self.clock = clock
         self.port = port
-        self.walker = RouteWalker(np.asarray(path_ne_m, float), speed_m_s, imperfection=imperfection, seed=seed, vip=vip)
+        self.walker = RouteWalker(np.asarray(path_ne_m, float), speed_m_s, imperfection=imperfection, seed=seed, vip=vip,
+                                  footpath_m=footpath_m)
         self.walker.time_s = clock.now()
         self.fix_period_s = 1.0 / fix_rate_hz
         self.step_s = 1.0 / step_hz

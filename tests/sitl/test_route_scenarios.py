@@ -10,7 +10,7 @@ import pytest
 from shapely.geometry import Point, Polygon
 
 from perception.vip_model import VipModel
-from sitl.route_scene import VIP_BODY_RADIUS_M, ObstacleMix, RouteScene
+from sitl.route_scene import VIP_BODY_RADIUS_M, ObstacleMix, RouteScene, footpath_lateral_range_m
 from sitl.route_walker import RouteWalker, RouteWalkerState, WalkerImperfection, parse_cue
 from sitl.scenarios import DEFAULT_DESTINATION, DEFAULT_START, ROAD_CLOSURE, SCENARIO_NAMES, SCENARIOS, WalkScenario, default_route, scenario
 
@@ -344,6 +344,35 @@ def test_stop_until_go_and_side_steps_capped_and_back_to_centre():
     assert w.side_step_target_m == 0.0
     assert w.hear("in 10 m turn right onto King Street") == () and w.pending_reactions == ()
     assert RouteWalker(EAST, vip=VipModel(t_react_s=1.25)).reaction_s == 1.25
+
+
+def test_on_a_footpath_the_vip_steps_as_far_as_told_up_to_the_kerb_and_drift_never_carries_them_off_it():
+    """Capped at 0.8 m, a VIP told "Go right" round a second person could not get past them (crowded seed 0,
+    t = 134-140 s: four cues, no step, a collision); the footpath is 4.35 m wide."""
+    left, right = footpath_lateral_range_m()
+    assert left == pytest.approx(-2.0 + 0.15 + VIP_BODY_RADIUS_M) and right == pytest.approx(2.5 - VIP_BODY_RADIUS_M)
+    assert scenario("crowded").route_walker(EAST).footpath_m == (left, right)
+    w = RouteWalker(EAST, 1.0, imperfection=WalkerImperfection(reaction_s=0.5), footpath_m=(left, right))
+    for k in range(3):
+        w.hear("right", now_s=w.time_s + 0.01 * k)
+    w.step(0.6)
+    assert w.side_step_target_m == pytest.approx(1.2)  # beyond the old 0.8 m cap
+    for k in range(10):
+        w.hear("left", now_s=w.time_s + 0.01 * k)
+    for _ in range(100):
+        state = w.step(0.1)
+    assert w.side_step_target_m == pytest.approx(left) and state.lateral_offset_m == pytest.approx(left, abs=1e-3)
+    # the drift wanders, the cane finds the kerb: never past it
+    drifting = RouteWalker(np.array([[0.0, 0.0], [0.0, 5000.0]]), 1.2, seed=3, footpath_m=(left, right),
+                           imperfection=WalkerImperfection(drift_sigma_m=0.8, max_drift_m=3.0, reaction_s=0.1))
+    drifting.hear("far left")
+    laterals = [drifting.step(0.2).lateral_offset_m for _ in range(3000)]
+    assert min(laterals) == pytest.approx(left) and max(laterals) <= right
+    assert sum(v == left for v in laterals) > 10  # it did press against the kerb
+    with pytest.raises(ValueError, match="footpath_m"):
+        RouteWalker(EAST, footpath_m=(0.5, 1.0))
+    with pytest.raises(ValueError, match="footpath_m"):
+        RouteWalker(EAST, footpath_m=(float("nan"), 1.0))
 
 
 def _walk_past(scene: RouteScene, walker: RouteWalker, until_m: float, warn_at_m: float | None = None, cue: str = "step left"):
