@@ -46,7 +46,9 @@ def _walk(tmp_path, scenario: str, instance: int, **kwargs) -> dict:
 #: MAVSDK's threads in wall time, and offboard is entered at real pace): road-closure's 411 m with seed 0 touched
 #: 1, 2 and 5 times in three runs of the same code.  With the way round kept and "Stop!" repeated while a danger stays in
 #: the VIP's lane: crowded 4, 1, 1, 2 and random 2, 0, 5, 0 (seeds 0-3; 4, 4, 1, 1 and 2, 0, 2, 0 before, same session);
-#: walk.json's collision_events names what each one touched (standing people, nearly all).
+#: walk.json's collision_events names what each one touched (standing people, nearly all).  Most were a VIP told to
+#: step further than the simulated walker's old 0.8 m cap; stepping as far as the footpath goes: crowded 1, 1, 0, 3, 3, 0
+#: (seeds 0-5; 4, 1, 2, 5-7, 3, 1 before, same session) and random 2, 0, 2, 0.
 ALLOWED_COLLISIONS = {"footpath": 0, "parked-cars": 0, "crowded": 6, "random": 6, "road-closure": 6}
 
 
