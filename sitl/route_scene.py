@@ -85,6 +85,8 @@ def footpath_lateral_range_m(body_radius_m: float = VIP_BODY_RADIUS_M) -> tuple[
     the road (Algorithm 3 warns them there).
     """
     return (LAYOUT.kerb_east_m + LAYOUT.kerb_width_m + body_radius_m, LAYOUT.footpath_east_max_m - body_radius_m)
+
+
 #: No obstacle within this distance of the route's start (the VIP and the drone start there).
 START_CLEAR_M = 5.0
 #: A leg's street shows the other legs' obstacles from this far behind its start to this far
