@@ -136,6 +136,9 @@ def _advice(decision: LocalDecision) -> str | None:
     heading = decision.heading
     if heading is None:
         return None
+    if heading.name == "straight" and decision.passing is not None and decision.passing.side:
+        # straight on past something in the VIP's lane: a step its way round, however small the angle
+        return "slightly right" if decision.passing.side > 0 else "slightly left"
     if heading.name == "straight" and _finite(heading.angle_rad) and abs(heading.angle_rad) >= BEAR_MIN_RAD:
         return "slightly right" if heading.angle_rad > 0 else "slightly left"
     return heading.name

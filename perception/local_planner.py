@@ -330,6 +330,8 @@ class FreeSpace:
     widths_m: list[float]
     best_gap_px: list[tuple[float, float] | None]
     occupied: list[bool] = field(default_factory=list)
+    off_path: list[bool] = field(default_factory=list)
+    walkable_share: np.ndarray | None = field(default=None, repr=False)  # what off_path was judged on
 
 
 def merge_intervals(intervals: list[tuple[float, float, float]]) -> list[tuple[float, float, float]]:
@@ -349,7 +351,7 @@ def merge_intervals(intervals: list[tuple[float, float, float]]) -> list[tuple[f
 
 
 def free_space_widths(obstacle_intervals: list[tuple[float, float, float]], bounds: list[tuple[float, float]],
-                      fx: float, default_depth_m: float) -> FreeSpace:
+                      fx: float, default_depth_m: float, walkable_share: np.ndarray | None = None) -> FreeSpace:
     """Algorithm 2: free-space widths W_j within and across partitions.
 
     ``obstacle_intervals`` are (x1, x2, depth_m) of the objects within d'.
@@ -359,6 +361,13 @@ def free_space_widths(obstacle_intervals: list[tuple[float, float, float]], boun
     width.  All three are "the gap clipped to P_j".  A gap's pixels become
     metres at the depth of the boxes that bound it (mean of the two, or the
     one), or ``default_depth_m`` (the VIP's) when no box bounds it.
+
+    ``walkable_share`` (per image column, :func:`walkable_column_share`; NaN unknown), where given: in a
+    partition with an obstacle, a piece of gap on less than half walkable ground is no way past it
+    (``off_path[j]``: P_j lost one).  Counted free, the grass beyond a road closure's barrier said "Go right"
+    four times, no re-route, and the VIP walked into the barrier.  A partition with no obstacle keeps the
+    paper's rule: with the VIP centred in the image the side partitions are mostly kerb, road or verge, and
+    the paper's own parked-car scenario sends a VIP on the carriageway's edge right, onto the footpath.
     """
     frame_start, frame_end = bounds[0][0], bounds[-1][1]
     merged = merge_intervals([(max(frame_start, a), min(frame_end, b), d) for a, b, d in obstacle_intervals if b > frame_start and a < frame_end])
@@ -371,20 +380,68 @@ def free_space_widths(obstacle_intervals: list[tuple[float, float, float]], boun
     if cursor < frame_end:
         gaps.append((cursor, frame_end, _gap_depth(left_depth, float("nan"), default_depth_m)))
 
-    widths_px, widths_m, best, occupied = [], [], [], []
+    widths_px, widths_m, best, occupied, off_path = [], [], [], [], []
     for p0, p1 in bounds:
-        w_px, w_m, where = 0.0, 0.0, None
+        w_px, w_m, where, skipped = 0.0, 0.0, None, False
+        has_obstacle = any(a < p1 and b > p0 for a, b, _ in merged)
         for g0, g1, depth in gaps:
             lo, hi = max(g0, p0), min(g1, p1)
             if hi - lo > 0:
+                if has_obstacle and not _on_walkable_ground(walkable_share, lo, hi):
+                    skipped = True
+                    continue
                 metres = (hi - lo) * depth / fx
                 if metres > w_m:
                     w_px, w_m, where = hi - lo, metres, (lo, hi)
         widths_px.append(w_px)
         widths_m.append(w_m)
         best.append(where)
-        occupied.append(any(a < p1 and b > p0 for a, b, _ in merged))
-    return FreeSpace(gaps, widths_px, widths_m, best, occupied)
+        occupied.append(has_obstacle)
+        off_path.append(skipped)
+    return FreeSpace(gaps, widths_px, widths_m, best, occupied, off_path, walkable_share)
+
+
+#: Detection kinds that close a way (road works): the ground beyond their ends is no way round them, so
+#: with no room left on the walkable ground the walk asks for a re-route.  Round anything else (people,
+#: cars) the way may leave the walkable ground, as in the paper.
+CLOSURE_KINDS = frozenset({"barrier"})
+
+#: A piece of gap with less than this share of walkable ground (where seen) is off the VIP's surface.
+WALKABLE_GAP_SHARE = 0.5
+
+
+def _on_walkable_ground(walkable_share: np.ndarray | None, lo: float, hi: float) -> bool:
+    if walkable_share is None:
+        return True
+    cols = walkable_share[max(0, int(math.floor(lo))) : max(0, int(math.ceil(hi)))]
+    seen = cols[np.isfinite(cols)]
+    return seen.size == 0 or float(seen.mean()) >= WALKABLE_GAP_SHARE
+
+
+def walkable_column_share(road_mask: np.ndarray, feet_rows_px: list[float], hidden_boxes: list[tuple[float, float, float, float]],
+                          band_px: int) -> np.ndarray:
+    """Per image column, the share of walkable pixels in bands of rows round the given feet rows, counting
+    only pixels no detection hides (NaN where a column is all hidden).
+
+    A row through an obstacle's feet crosses the ground at its distance, so the band tells where, beside
+    it, the walkable surface goes on: the footpath, not the grass or the carriageway either side.
+    """
+    h, w = road_mask.shape
+    rows = np.zeros(h, dtype=bool)
+    for y in feet_rows_px:
+        if math.isfinite(y):
+            c = int(round(y))
+            rows[max(0, c - band_px) : min(h, c + band_px + 1)] = True
+    if not rows.any():
+        return np.full(w, np.nan)
+    seen = np.ones((h, w), dtype=bool)
+    for x1, y1, x2, y2 in hidden_boxes:
+        seen[max(0, int(y1)) : max(0, int(math.ceil(y2))), max(0, int(x1)) : max(0, int(math.ceil(x2)))] = False
+    seen &= rows[:, None]
+    n_seen = seen.sum(axis=0)
+    n_walk = (seen & road_mask.astype(bool)).sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n_seen > 0, n_walk / np.maximum(n_seen, 1), np.nan)
 
 
 def _gap_depth(left: float, right: float, default: float) -> float:
@@ -423,6 +480,11 @@ def road_edge_check(road_mask: np.ndarray, vip_box: tuple[float, float, float, f
         mean = float(road_mask[r0:r1, c0:c1].mean()) * 255.0
         out.append(RoadEdge(side, (float(c0), float(r0), float(c1), float(r1)), mean, mean <= threshold))
     return out
+
+
+#: The band of rows round each obstacle's feet that :func:`walkable_column_share` reads, as a share of the
+#: image's height each way (14 px at 480: 0.4-1.2 m of ground either side of the feet, 6-12 m ahead of a drone 4 m up).
+WALKABLE_BAND_SHARE = 0.03
 
 
 #: An obstacle's nearest part this close to the VIP's line (metres) is dead ahead: either side is as near.
@@ -471,7 +533,12 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
     within = [(a, d) for a, d in assessed if -config.behind_tolerance_m <= a.ahead_m <= reach]
     intervals = [(a.detection.box[0], a.detection.box[2], d) for a, d in within]
     default_depth = vip.depth_m if math.isfinite(vip.depth_m) else config.vip.lookahead_m()
-    free = free_space_widths(intervals, bounds, cam.fx, default_depth)
+    walkable = None
+    if obs.road_mask is not None and within:
+        hidden = [d.box for d in obs.obstacles] + ([obs.vip.box] if obs.vip is not None else [])
+        walkable = walkable_column_share(obs.road_mask, [a.detection.box[3] for a, _ in within], hidden,
+                                         max(2, round(WALKABLE_BAND_SHARE * cam.height_px)))
+    free = free_space_widths(intervals, bounds, cam.fx, default_depth, walkable)
 
     if obs.depth_m is not None:
         rows_until = int(min(max(obs.vip.box[3], 1), cam.height_px)) if obs.vip is not None else None
@@ -480,30 +547,30 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
         reasons.append("no depth map: partitions ranked by free width only")
         h_mean = [float("nan")] * config.n_partitions
 
-    # Sort H: farthest mean first (= the paper's increasing MiDaS inverse depth).
-    # Ties (to the centimetre) go to the wider partition, then to the one nearest straight ahead.
-    # Before all that: round an obstacle in the VIP's lane, the side they already stand on, then straight on
-    # (the centre's gap may pass either side), and the far side last.
     centre = config.n_partitions // 2
     passing = passing_side(within, config.vip.required_width_m / 2.0, kept_side)
     side = passing.side if passing is not None else 0
-    order = sorted(range(config.n_partitions), key=lambda j: ((j - centre) * side < 0, side != 0 and j == centre,
-                                                              -round(h_mean[j] if math.isfinite(h_mean[j]) else -1.0, 2),
-                                                              -round(free.widths_m[j], 2), abs(j - centre)))
     if side:
         reasons.append(f"the nearest obstacle in the VIP's lane stands {'right' if side < 0 else 'left'} of their line: "
                        f"the way round is on the {'left' if side < 0 else 'right'}")
     heading: Heading | None = None
-    for j in order:
+    chosen = _first_with_room(_ranked(h_mean, free, side), free, config.vip.required_width_m, reasons)
+    if chosen is None and walkable is not None and not any(a.detection.kind in CLOSURE_KINDS for a, _ in within):
+        # No room on the walkable ground, and no closure: round people or a car on whatever ground is free,
+        # as the paper does (a re-route round a person would throw the route away)
+        free = free_space_widths(intervals, bounds, cam.fx, default_depth)
+        chosen = _first_with_room(_ranked(h_mean, free, side), free, config.vip.required_width_m, reasons)
+        if chosen is not None:
+            reasons.append("no room on the walkable ground: the way round leaves it")
+    if chosen is not None:
+        j = chosen
         name = heading_name(j, config.n_partitions)
-        if free.occupied[j] and free.widths_m[j] < config.vip.required_width_m:
-            reasons.append(f"{name}: free width {free.widths_m[j]:.2f} m < {config.vip.required_width_m:.2f} m needed, rejected")
-            continue
         target = free.best_gap_px[j] or bounds[j]
+        if j == centre and side:
+            target = _gap_on_passing_side(free, bounds[j], within, passing, cam.fx, config.vip.required_width_m) or target
         heading = Heading(j, config.n_partitions, _bearing_rad(cam, target, vip, config), name, free.widths_m[j])
         mean_text = f"{h_mean[j]:.2f} m" if math.isfinite(h_mean[j]) else "n/a"
         reasons.append(f"heading {name}: mean depth {mean_text}, free width {free.widths_m[j]:.2f} m")
-        break
     reroute = heading is None
     if reroute:
         reasons.append("no partition has room for the VIP: re-route requested")
@@ -532,6 +599,57 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
         time_s=obs.time_s,
         passing=passing,
     )
+
+
+def _ranked(h_mean: list[float], free: FreeSpace, side: int) -> list[int]:
+    """Algorithm 1's order of the partitions: farthest mean depth H first (= the paper's increasing MiDaS
+    inverse depth); ties (to the centimetre) to the wider, then to the one nearest straight ahead.  Before
+    all that, round an obstacle in the VIP's lane (``side``, :func:`passing_side`): the side they already
+    stand on, then straight on (the centre's gap may pass either side), and the far side last."""
+    n = len(h_mean)
+    centre = n // 2
+    return sorted(range(n), key=lambda j: ((j - centre) * side < 0, side != 0 and j == centre,
+                                           -round(h_mean[j] if math.isfinite(h_mean[j]) else -1.0, 2),
+                                           -round(free.widths_m[j], 2), abs(j - centre)))
+
+
+def _first_with_room(order: list[int], free: FreeSpace, required_m: float, reasons: list[str]) -> int | None:
+    """Algorithm 1's pick: the first partition in ``order`` with no object in it, or with a free gap of
+    ``required_m`` (the VIP's w); each one passed over says why in ``reasons``."""
+    n = len(free.widths_m)
+    for j in order:
+        if free.occupied[j] and free.widths_m[j] < required_m:
+            off = " (off the walkable ground left out)" if free.off_path[j] else ""
+            reasons.append(f"{heading_name(j, n)}: free width {free.widths_m[j]:.2f} m{off} < {required_m:.2f} m needed, rejected")
+            continue
+        return j
+    return None
+
+
+def _gap_on_passing_side(free: FreeSpace, bounds: tuple[float, float], within: list[tuple[ObstacleAssessment, float]],
+                         passing: PassingSide | None, fx: float, required_m: float) -> tuple[float, float] | None:
+    """The centre partition's widest gap on the walkable ground wide enough for the VIP on the way round
+    (``passing``) the nearest obstacle in their lane, or None.  The centre is chosen when the passing side's partition has no room
+    (the road beyond a parked car); its widest gap may be past the far side of the obstacle, "slightly
+    right" round a person standing on the right."""
+    if passing is None or not passing.side:
+        return None
+    boxes = [a.detection.box for a, _ in within if a.in_lane and a.ground_ne_m == passing.ground_ne_m]
+    if not boxes:
+        return None
+    x1, _, x2, _ = boxes[0]
+    p0, p1 = bounds
+    best: tuple[float, float] | None = None
+    best_m = required_m
+    for g0, g1, depth in free.gaps_px:
+        lo, hi = max(g0, p0), min(g1, p1)
+        if passing.side < 0:
+            hi = min(hi, x1)
+        else:
+            lo = max(lo, x2)
+        if hi > lo and (hi - lo) * depth / fx >= best_m and _on_walkable_ground(free.walkable_share, lo, hi):
+            best, best_m = (lo, hi), (hi - lo) * depth / fx
+    return best
 
 
 def _partition_mean_depth_without_vip(obs: Observation, bounds: list[tuple[float, float]], rows_until: int | None,

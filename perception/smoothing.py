@@ -6,7 +6,10 @@ in one second stops trusting the cue.  The smoother holds the current
 heading until a different one has won ``frames`` frames in a row, and only
 passes a re-route request on after as many consecutive frames without a safe
 partition.  Danger and road-edge warnings pass through undelayed: safety
-information must never wait.
+information must never wait.  Nor does a change that takes the VIP off the far
+side of what now stands in their lane (``LocalDecision.passing``): held for
+three frames at the walk's 2 Hz, "Go left" went on for 1.5 s after a person
+came into the VIP's lane on the left, and they stepped into that person.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ class DecisionSmoother:
             self._current = raw
             self._candidate_key, self._candidate_count = key, self.frames
             return raw
-        if key == self._key(self._current):
+        if key == self._key(self._current) or _round_the_far_side(self._current, raw):
             self._current = raw
             self._candidate_key, self._candidate_count = key, 0
             return raw
@@ -55,3 +58,11 @@ class DecisionSmoother:
         held.reroute = self._current.reroute
         held.reasons = list(raw.reasons) + [f"holding previous cue ({self._candidate_count}/{self.frames} frames for the change)"]
         return held
+
+
+def _round_the_far_side(held: LocalDecision, raw: LocalDecision) -> bool:
+    """Whether the held heading leads round the far side of the obstacle now in the VIP's lane (towards it)."""
+    passing, heading = raw.passing, held.heading
+    if passing is None or not passing.side or heading is None:
+        return False
+    return (heading.partition - heading.n_partitions // 2) * passing.side < 0

@@ -766,3 +766,18 @@ def test_route_cues_head_once_and_again_on_a_new_route():
     cues.reset_route()
     assert [c.text for c in cues.route_cues(2.0, near)] == ["Turn left onto King Street"]
     assert cues.route_cues(3.0, FakeProgress(math.nan, 0.0, math.nan, None, math.inf)) == []
+
+
+def test_straight_on_past_something_in_the_lane_is_said_as_a_step_its_way_round():
+    """The centre partition's gap on the way round may be only 0.36 m off the VIP's line (under the 0.1 rad
+    at which "straight" becomes "slightly left"); said "straight", the VIP walks on into what is in their lane."""
+    from mission.cue_policy import _advice
+    from perception.types import PassingSide
+
+    straight = Heading(1, 3, -0.05, "straight", 1.0)
+    assert _advice(LocalDecision(heading=straight)) == "straight"
+    assert _advice(LocalDecision(heading=straight, passing=PassingSide(-1, (3.0, 0.3)))) == "slightly left"
+    assert _advice(LocalDecision(heading=straight, passing=PassingSide(1, (3.0, -0.3)))) == "slightly right"
+    # dead ahead (either side as near): the angle decides, as before
+    assert _advice(LocalDecision(heading=Heading(1, 3, 0.2, "straight", 1.0), passing=PassingSide(0, (3.0, 0.0)))) == "slightly right"
+    assert _advice(LocalDecision(heading=Heading(0, 3, -0.4, "left", 1.0), passing=PassingSide(1, (3.0, -0.3)))) == "left"

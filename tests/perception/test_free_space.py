@@ -14,6 +14,7 @@ from perception.local_planner import (
     obstacle_avoidance,
     partition_bounds,
     partition_mean_depth,
+    walkable_column_share,
 )
 from perception.types import Detection, Observation
 
@@ -100,3 +101,38 @@ def test_garbage_boxes_are_ignored_with_a_reason_and_the_heading_stays_finite():
     assert d.heading is not None and math.isfinite(d.heading.angle_rad)
     assert d.obstacles == [] and not d.vip_visible
     assert any("invalid boxes" in r for r in d.reasons)
+
+
+def test_gaps_off_the_walkable_ground_are_no_way_past_an_obstacle():
+    # walkable ground in columns [150,450), a box [250,350] in P1: P1's pieces [200,250) and [350,400) are on
+    # it; P0 and P2 are a quarter walkable, but hold no obstacle: the paper's rule, whole widths
+    share = np.zeros(600)
+    share[150:450] = 1.0
+    free = free_space_widths([(250, 350, 5.0)], BOUNDS, FX, 5.0, share)
+    assert free.off_path == [False, False, False] and free.occupied == [False, True, False]
+    assert free.widths_px == pytest.approx([200.0, 50.0, 200.0])
+    # a box in P2 [450,520]: its gap [520,600) is off the ground, [400,450) on it
+    free = free_space_widths([(250, 350, 5.0), (450, 520, 5.0)], BOUNDS, FX, 5.0, share)
+    assert free.off_path == [False, False, True]
+    assert free.widths_px[2] == pytest.approx(50.0) and free.best_gap_px[2] == (400.0, 450.0)
+    # half on it counts whole
+    share[450:560] = 1.0
+    free = free_space_widths([(250, 350, 5.0), (450, 520, 5.0)], BOUNDS, FX, 5.0, share)
+    assert free.off_path == [False, False, False] and free.widths_px[2] == pytest.approx(80.0)
+    # unknown ground (NaN: all hidden) is not ruled out
+    free = free_space_widths([(250, 350, 5.0), (450, 520, 5.0)], BOUNDS, FX, 5.0, np.full(600, np.nan))
+    assert free.off_path == [False, False, False] and free.widths_px[2] == pytest.approx(80.0)
+
+
+def test_walkable_column_share_reads_bands_at_the_feet_and_skips_hidden_pixels():
+    road = np.zeros((100, 60), dtype=bool)
+    road[:, 10:40] = True  # footpath in columns 10-39
+    road[60:, 25:30] = False  # a drain at the bottom
+    share = walkable_column_share(road, [50.0], hidden_boxes=[(20.0, 0.0, 30.0, 100.0)], band_px=5)
+    assert share[:10] == pytest.approx(np.zeros(10)) and share[10:20] == pytest.approx(np.ones(10))
+    assert np.isnan(share[20:30]).all()  # hidden by a box
+    assert share[30:40] == pytest.approx(np.ones(10))
+    # band rows 45-55 only: the drain at rows 60+ does not count; a band there does
+    low = walkable_column_share(road, [70.0], hidden_boxes=[], band_px=5)
+    assert low[26] == pytest.approx(0.0) and low[20] == pytest.approx(1.0)
+    assert np.isnan(walkable_column_share(road, [float("nan")], [], 5)).all()

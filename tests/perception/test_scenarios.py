@@ -180,5 +180,56 @@ def test_a_person_just_off_the_line_is_passed_on_the_side_the_vip_stands(east_m)
     config = PlannerConfig.for_guided_walk(vip, 2.0)
     decision = PerceptionPipeline(PipelineConfig(tracker="none", planner=config)).process(frame).decision
     away = "left" if east_m > 0 else "right"
-    assert decision.heading is not None and _advice(decision) == away, decision.reasons
+    # The road beyond the parked car is no way past: the gap on the footpath between car and person is, said
+    # as a step the near edge's way
+    assert decision.heading is not None and _advice(decision) in (away, f"slightly {away}"), decision.reasons
     assert any(f"the way round is on the {away}" in r for r in decision.reasons)
+    assert (decision.heading.angle_rad < 0) == (away == "left"), decision.heading
+
+
+def test_a_footpath_closure_seen_from_the_verge_side_is_a_reroute_not_a_step_onto_the_grass():
+    """A barrier across the footpath, its end 2 m into the grass verge, the VIP at the verge's edge: the gap
+    beyond its end is grass, no way past.  Counted free (Algorithm 2 alone), it said "Go right" round the
+    barrier and the road-closure walk's VIP, who keeps to the footpath, walked into it."""
+    from perception.local_planner import PlannerConfig
+    from perception.vip_model import VipModel
+    from sitl.world import Scenario, barrier, street
+
+    w = street()  # kerb at -1.5 m, footpath to 2.0 m, grass beyond
+    w.add(barrier(4.5, -1.6, 4.0, "closure footpath"))
+    scene = Scenario("footpath closure", w, 0.0, 1.75, (-3.0, 1.75, -3.5))
+    frame = SyntheticCamera(scene.world).render(scene.drone_position_ned_m, scene.drone_yaw_rad, (0.0, 1.75), 0.0, 0.0)
+    config = PlannerConfig.for_guided_walk(VipModel(), 2.0)
+    decision = PerceptionPipeline(PipelineConfig(tracker="none", planner=config)).process(frame).decision
+    assert decision.reroute and decision.heading is None, decision.reasons
+    assert any("off the walkable ground" in r for r in decision.reasons)
+    # Without the walkable mask the planner has no idea where the footpath ends: the paper's "right".
+    blind = PerceptionPipeline(PipelineConfig(tracker="none", segmentation="none", planner=config)).process(frame).decision
+    assert blind.heading is not None and blind.heading.name == "right", blind.reasons
+
+
+@pytest.mark.parametrize("closed_verge", [False, True])
+def test_people_across_the_footpath_are_passed_off_it_but_a_closure_is_a_reroute(closed_verge):
+    """Six people across the whole footpath, a car parked in the road: nothing on the walkable ground has
+    room, so the way round leaves it (the paper's rule; a re-route round people would throw the route away).
+    With a road-works barrier across the verge as well, the way is closed: re-route."""
+    from perception.local_planner import PlannerConfig
+    from perception.vip_model import VipModel
+    from sitl.world import SHIRT_COLOURS, Scenario, barrier, parked_car, pedestrian, street
+
+    w = street()
+    for i, east in enumerate((-1.2, -0.6, 0.0, 0.6, 1.2, 1.8)):
+        w.add(pedestrian(3.5, east, SHIRT_COLOURS[i % len(SHIRT_COLOURS)]))
+    w.add(parked_car(4.5, -3.5))
+    if closed_verge:
+        w.add(barrier(5.0, 2.0, 6.0))
+    scene = Scenario("people across the footpath", w, 0.0, 0.0, (-3.0, 0.0, -3.5))
+    frame = SyntheticCamera(scene.world).render(scene.drone_position_ned_m, scene.drone_yaw_rad, (0.0, 0.0), 0.0, 0.0)
+    config = PlannerConfig.for_guided_walk(VipModel(), 2.0)
+    decision = PerceptionPipeline(PipelineConfig(tracker="none", planner=config)).process(frame).decision
+    assert any("off the walkable ground left out" in r for r in decision.reasons), decision.reasons
+    if closed_verge:
+        assert decision.reroute and decision.heading is None, decision.reasons
+    else:
+        assert not decision.reroute and decision.heading is not None, decision.reasons
+        assert "no room on the walkable ground: the way round leaves it" in decision.reasons
