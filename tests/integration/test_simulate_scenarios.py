@@ -48,7 +48,10 @@ def _walk(tmp_path, scenario: str, instance: int, **kwargs) -> dict:
 #: the VIP's lane: crowded 4, 1, 1, 2 and random 2, 0, 5, 0 (seeds 0-3; 4, 4, 1, 1 and 2, 0, 2, 0 before, same session);
 #: walk.json's collision_events names what each one touched (standing people, nearly all).  Most were a VIP told to
 #: step further than the simulated walker's old 0.8 m cap; stepping as far as the footpath goes: crowded 1, 1, 0, 3, 3, 0
-#: (seeds 0-5; 4, 1, 2, 5-7, 3, 1 before, same session) and random 2, 0, 2, 0.
+#: (seeds 0-5; 4, 1, 2, 5-7, 3, 1 before, same session) and random 2, 0, 2, 0.  With that, free space beside an
+#: obstacle on the walkable ground only (the closure is seen again: road-closure seed 0, 0 contacts, one re-route),
+#: the centre's gap on the passing side and no held heading round the far side: crowded 0, 2, 1, 2, 2, 2 and
+#: random 1, 0, 1, 0.
 ALLOWED_COLLISIONS = {"footpath": 0, "parked-cars": 0, "crowded": 6, "random": 6, "road-closure": 6}
 
 
