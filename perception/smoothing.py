@@ -61,8 +61,9 @@ class DecisionSmoother:
 
 
 def _round_the_far_side(held: LocalDecision, raw: LocalDecision) -> bool:
-    """Whether the held heading leads round the far side of the obstacle now in the VIP's lane (towards it)."""
+    """Whether the held heading leads round the far side of the obstacle now in the VIP's lane (towards it),
+    and ``raw`` has a heading to give instead (a re-route request still waits its frames)."""
     passing, heading = raw.passing, held.heading
-    if passing is None or not passing.side or heading is None:
+    if passing is None or not passing.side or heading is None or raw.heading is None:
         return False
     return (heading.partition - heading.n_partitions // 2) * passing.side < 0

@@ -50,3 +50,8 @@ def test_a_held_heading_round_the_far_side_of_what_is_now_in_the_lane_is_dropped
     s.smooth(decision(0))
     assert s.smooth(LocalDecision(heading=Heading(2, 3, 0.5, "right", 2.0), passing=PassingSide(-1, (3.0, 0.2)))).heading.name == "left"
     assert s.smooth(decision(2)).heading.name == "left"
+    # nor does a re-route request: one frame with no room does not throw the route away
+    s = DecisionSmoother(frames=3)
+    s.smooth(decision(0))
+    blocked = LocalDecision(heading=None, reroute=True, passing=PassingSide(1, (3.0, -0.2)))
+    assert not s.smooth(blocked).reroute
