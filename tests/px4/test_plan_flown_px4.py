@@ -18,12 +18,31 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
+from flightstack.px4_modes import Px4Mode
+
 pytestmark = pytest.mark.timeout(420)
 MISSION_TIMEOUT_S = 240.0  # the flight takes 44 s at PX4's 0.9x real time here; CI once ran past 180 s (cause unseen)
 
 START = (57.1478141, -2.1022926)  # Schoolhill, Aberdeen (on the bundled map)
 END = (57.14786, -2.10072)  # ~95 m east along the same street
 NAV_WAYPOINT = 16
+
+
+async def _start_until_in_mission_mode(gcs, mission: MissionRawAsync, action: ActionAsync, timeout_s: float = 40.0) -> None:
+    """Start the mission as a pilot in QGC would: again while PX4 says "Switching to Mission is currently
+    not available" (once in CI, a moment after the upload: the mode switch is acknowledged, then refused),
+    re-arming if PX4's preflight auto-disarm came first.  The ground station's heartbeats tell."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if not gcs.snapshot().armed:
+            await action.arm()
+        await mission.start_mission()
+        until = time.monotonic() + 3.0
+        while time.monotonic() < until:
+            if gcs.snapshot().mode is Px4Mode.MISSION:
+                return
+            await asyncio.sleep(0.1)
+    pytest.fail(f"PX4 did not enter mission mode in {timeout_s:g} s: {gcs.snapshot().mode}")
 
 
 def _metres(lat_a: float, lon_a: float, lat_b: float, lon_b: float) -> float:
@@ -56,7 +75,7 @@ async def test_qgc_plan_from_the_route_planner_is_flown_by_real_px4(px4_factory,
         imported = await mission.import_qgroundcontrol_mission(str(plan_path))
         await mission.upload_mission(imported.mission_items)
         await action.arm()
-        await mission.start_mission()
+        await _start_until_in_mission_mode(gcs, mission, action)
 
         async def watch() -> None:
             async with contextlib.aclosing(tel.subscribe_position()) as positions:
