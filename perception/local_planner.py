@@ -43,6 +43,7 @@ from perception.types import (
     ObstacleAssessment,
     PassingSide,
     RoadEdge,
+    on_far_side,
 )
 from perception.vip_model import VipModel
 
@@ -608,7 +609,7 @@ def _ranked(h_mean: list[float], free: FreeSpace, side: int) -> list[int]:
     stand on, then straight on (the centre's gap may pass either side), and the far side last."""
     n = len(h_mean)
     centre = n // 2
-    return sorted(range(n), key=lambda j: ((j - centre) * side < 0, side != 0 and j == centre,
+    return sorted(range(n), key=lambda j: (on_far_side(j, n, side), side != 0 and j == centre,
                                            -round(h_mean[j] if math.isfinite(h_mean[j]) else -1.0, 2),
                                            -round(free.widths_m[j], 2), abs(j - centre)))
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import copy
 
-from perception.types import LocalDecision
+from perception.types import LocalDecision, on_far_side
 
 
 class DecisionSmoother:
@@ -66,4 +66,4 @@ def _round_the_far_side(held: LocalDecision, raw: LocalDecision) -> bool:
     passing, heading = raw.passing, held.heading
     if passing is None or not passing.side or heading is None or raw.heading is None:
         return False
-    return (heading.partition - heading.n_partitions // 2) * passing.side < 0
+    return on_far_side(heading.partition, heading.n_partitions, passing.side)

@@ -108,6 +108,12 @@ class PassingSide:
     ground_ne_m: tuple[float, float]
 
 
+def on_far_side(partition: int, n_partitions: int, side: int) -> bool:
+    """Whether ``partition`` (of ``n_partitions``) leads round the far side of an obstacle whose way round
+    is ``side`` (:class:`PassingSide`): towards it, across the VIP's line."""
+    return (partition - n_partitions // 2) * side < 0
+
+
 @dataclass
 class ObstacleAssessment:
     """One obstacle judged against the VIP: how far, how fast it closes, how urgent."""
