@@ -117,6 +117,13 @@ class VipEstimatorConfig:
     speed_change_max_noise_m: float = 0.3
     # and fixes a second apart give a change a second old, which only adds jerk
     speed_change_max_fix_interval_s: float = 0.5
+    # A side step is not a turn: a VIP who stood within side_step_window_s and now moves more than
+    # side_step_min_angle_deg off their heading, slower than side_step_max_speed_m_s, keeps their heading.
+    # Followed, the guided walk's "Go left" steps (0.4 m at up to 0.4 m/s) swung "behind" 80 deg round to
+    # the VIP's side, and the planner, which takes the drone's heading for the VIP's, sent them into a car.
+    side_step_window_s: float = 1.5
+    side_step_min_angle_deg: float = 60.0
+    side_step_max_speed_m_s: float = 0.7
 
 
 @dataclass(frozen=True)
@@ -163,6 +170,7 @@ class VipEstimator:
         self._speed_change = 0.0
         self._last_posterior: tuple[float, np.ndarray] | None = None
         self._fix_turn_rate = 0.0  # between the last two fixes' velocities (clean sparse fixes' lead)
+        self._standing_s = -math.inf  # when the heading filter last saw the VIP standing (side steps)
 
     @property
     def has_fix(self) -> bool:
@@ -396,6 +404,11 @@ class VipEstimator:
         if dt <= 0.0:
             return
         direction = math.atan2(v[1], v[0])
+        if not walking:
+            self._standing_s = t_s
+        elif (t_s - self._standing_s <= cfg.side_step_window_s and speed < cfg.side_step_max_speed_m_s
+              and abs(wrap_pi(direction - self._heading)) > math.radians(cfg.side_step_min_angle_deg)):
+            walking = False  # a side step from standing: the body keeps facing the way it did
         if self.clean_sparse_fixes and walking and self._last_fix_s is not None:
             # the rate was measured at the last fix (_update_fix_turn_rate); 0 after a re-acquisition
             lead_s = min(t_s - self._last_fix_s + cfg.sparse_turn_lead_s, cfg.sparse_turn_lead_max_s)

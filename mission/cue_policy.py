@@ -288,7 +288,10 @@ class CueScheduler:
             said = self._hazards.get(key)
             if said is None or time_s - said.said_s >= self.repeat_s:
                 self._hazards[key] = _Said(1, 0.0, None, time_s, time_s)
-                out.append(SpokenCue(f"Edge of the path on your {edge.side}: move {away}.", CuePriority.WARNING, key, time_s))
+                # no step away from the edge towards a danger just beside the lane: at the verge's edge,
+                # "move left" stepped the crowd walk's VIP into the person standing 0.7 m to their left
+                step = "" if decision.flank == (-1 if away == "left" else 1) else f": move {away}"
+                out.append(SpokenCue(f"Edge of the path on your {edge.side}{step}.", CuePriority.WARNING, key, time_s))
             else:
                 said.seen_s = time_s
         return out

@@ -369,7 +369,7 @@ class GuidedWalkOnVehicle:
                 next_frame_s, frame_at = t + 1.0 / cfg.perception_rate_hz, t
                 # render or decode, then perceive, in a worker thread: the stream keeps its 50 Hz meanwhile
                 pose = (np.array(state.position_ned_m, float), float(state.yaw_rad))  # a real camera's frame is seen from here
-                perceiving = asyncio.ensure_future(asyncio.to_thread(self._perceive, t, pose))
+                perceiving = asyncio.ensure_future(asyncio.to_thread(self._perceive, t, pose, _vip_from_drone(follower, pose, t)))
             if tick % decide_every == 0:
                 progress = tracker.progress(*last_latlon) if last_latlon is not None else None
                 snapshot = VehicleSnapshot.from_state(state, offboard_active=self._session is not None and self._session.active,
@@ -426,11 +426,13 @@ class GuidedWalkOnVehicle:
         self._finish(manager, clock.now() - t_start)
 
     # --- the camera --------------------------------------------------------------------------------
-    def _perceive(self, t: float, pose: tuple[np.ndarray, float]) -> PipelineResult | None:
+    def _perceive(self, t: float, pose: tuple[np.ndarray, float], vip_from_drone: tuple[float, float] | None = None) -> PipelineResult | None:
         """One frame through the local planner (a worker thread); None: the camera had no frame.
 
         A simulated frame carries its own pose; a real camera's image (an ndarray) is placed at the
         vehicle's pose when the frame was asked for (``pose``: NED position, yaw) and stamped ``t``.
+        ``vip_from_drone``: the follower's estimate of where the VIP stands then, (ahead, right) of the
+        drone's heading: the planner's reference in a frame where the camera misses them.
         """
         assert self.frames is not None and self.pipeline is not None
         started = time.perf_counter()
@@ -442,8 +444,8 @@ class GuidedWalkOnVehicle:
             position, yaw = pose
             if not (np.all(np.isfinite(position)) and math.isfinite(yaw)):
                 return None  # no estimate to place the frame at: skip it, the walk guides by GPS meanwhile
-            return self.pipeline.process(image, drone_position_ned_m=position, drone_yaw_rad=yaw, time_s=t)
-        return self.pipeline.process(image)
+            return self.pipeline.process(image, drone_position_ned_m=position, drone_yaw_rad=yaw, time_s=t, vip_from_drone_m=vip_from_drone)
+        return self.pipeline.process(image, vip_from_drone_m=vip_from_drone)
 
     def _perceived(self, task: asyncio.Task):
         """The finished frame's decision (None if it failed: the walk goes on by GPS, and says so once)."""
@@ -646,3 +648,17 @@ class GuidedWalkOnVehicle:
                    closures=r.closures or None, cues=turn_by_turn(self._route),
                    title=f"guided walk: {r.end_state}, {r.walked_m:.0f} m walked", tracks=tracks, view_margin_m=40.0)
 
+
+
+def _vip_from_drone(follower: Follower, pose: tuple[np.ndarray, float], t: float) -> tuple[float, float] | None:
+    """The follower's estimate of the VIP at ``t``, (ahead, right) metres of the drone's heading (``pose``: its
+    local NED position and yaw); None without an estimate or a finite pose.  Relative to the drone, the
+    local planner can place it in the frame's own coordinates (a simulated street's, or PX4's local frame)."""
+    est = follower.estimator.estimate(t)
+    position, yaw = pose
+    if est is None or not (np.all(np.isfinite(position[:2])) and math.isfinite(yaw)):
+        return None
+    rel = np.asarray(est.position_ned_m[:2], float) - np.asarray(position[:2], float)
+    ahead = float(rel[0] * math.cos(yaw) + rel[1] * math.sin(yaw))
+    right = float(-rel[0] * math.sin(yaw) + rel[1] * math.cos(yaw))
+    return (ahead, right) if math.isfinite(ahead) and math.isfinite(right) else None

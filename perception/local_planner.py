@@ -44,6 +44,7 @@ from perception.types import (
     PassingSide,
     RoadEdge,
     on_far_side,
+    towards_side,
 )
 from perception.vip_model import VipModel
 
@@ -203,27 +204,36 @@ class VipReference:
     depth_m: float
     pixel: tuple[float, float]
     visible: bool
+    measured_from: str = "the VIP's box"  # what the reference is: the box, their estimated position, the image's bottom centre
 
 
 def vip_reference(obs: Observation) -> VipReference:
     """The VIP's feet on the ground (from the bottom-centre of the VIP box).
 
-    Without a VIP detection, the point at the bottom centre of the image
-    stands in (the drone follows the VIP there), flagged not visible.
+    Without a VIP detection (a tree's canopy or a passer-by between drone and VIP, a missed vest), the walk's
+    estimate of where they stand (:attr:`Observation.vip_estimate_ne_m`) stands in, flagged not visible;
+    without that either, the point at the bottom centre of the image.  That point is 2-4 m ahead of the
+    drone and so 3-5 m behind a VIP followed 7 m away: measured from it, a person 1 m in front of the
+    occluded VIP was "4 m ahead", and the random walk's VIP walked into them.
     """
     cam = obs.camera
+    visible = obs.vip is not None
     if obs.vip is not None:
         u, v = 0.5 * (obs.vip.box[0] + obs.vip.box[2]), min(obs.vip.box[3], cam.height_px - 1.0)
-        visible = True
+        source = "the VIP's box"
     else:
-        u, v = cam.cx, cam.height_px - 1.0
-        visible = False
+        u, v, source = cam.cx, cam.height_px - 1.0, "the image's bottom centre"
+        if obs.vip_estimate_ne_m is not None:
+            feet = np.array([[obs.vip_estimate_ne_m[0], obs.vip_estimate_ne_m[1], 0.0]])
+            uv, _z = cam.project(feet, obs.drone_position_ned_m, obs.drone_yaw_rad)
+            if np.all(np.isfinite(uv)):
+                u, v, source = float(uv[0, 0]), float(uv[0, 1]), "their estimated position"
     hit = ground_point(cam, u, v, obs.drone_position_ned_m, obs.drone_yaw_rad)
     if hit is None:  # camera at or above the horizon at that pixel: fall back to below the drone
         origin = cam.camera_position_ned(obs.drone_position_ned_m, obs.drone_yaw_rad)
-        return VipReference(np.array([origin[0], origin[1], 0.0]), float("nan"), (u, v), visible)
+        return VipReference(np.array([origin[0], origin[1], 0.0]), float("nan"), (u, v), visible, "the point below the drone")
     point, depth = hit
-    return VipReference(point, depth, (u, v), visible)
+    return VipReference(point, depth, (u, v), visible, source)
 
 
 @dataclass(frozen=True)
@@ -232,7 +242,10 @@ class ObstacleGeometry:
 
     ``distance_m``: horizontal, from the VIP's feet; ``ahead_m`` and ``lateral_m``: that offset along the
     heading and to its right; ``depth_m``: along the camera's ray; ``ground_ne_m``: its (north, east),
-    None (and the rest infinite or NaN) when the box's foot is above the horizon.
+    None (and the rest infinite or NaN) when the box's foot is above the horizon.  ``lateral_extent_m``:
+    (leftmost, rightmost) offset right of the VIP's line of the obstacle's face towards them (its parts
+    within :data:`FACE_DEPTH_M` behind the nearest one), None where unknown: the way round a car wider than
+    the lane is past its nearer edge, which the nearest part alone does not tell.
     """
 
     distance_m: float
@@ -240,16 +253,32 @@ class ObstacleGeometry:
     lateral_m: float
     depth_m: float
     ground_ne_m: tuple[float, float] | None
+    lateral_extent_m: tuple[float, float] | None = None
 
-    @classmethod
-    def of_point(cls, point_ne_m: np.ndarray, depth_m: float, vip: VipReference, yaw_rad: float) -> ObstacleGeometry:
-        """The one definition of the VIP's frame: ``point_ne_m`` relative to the VIP's feet, heading ``yaw_rad``."""
-        rel = np.asarray(point_ne_m[:2], dtype=float) - vip.ground_ned_m[:2]
+    @staticmethod
+    def vip_frame(points_ne_m: np.ndarray, vip: VipReference, yaw_rad: float) -> tuple[np.ndarray, np.ndarray]:
+        """The one definition of the VIP's frame: (ahead, right) of each (north, east) point from the VIP's
+        feet, the drone's heading ``yaw_rad`` forward."""
+        rel = np.atleast_2d(np.asarray(points_ne_m, dtype=float))[:, :2] - vip.ground_ned_m[:2]
         forward = np.array([math.cos(yaw_rad), math.sin(yaw_rad)])
         right = np.array([-math.sin(yaw_rad), math.cos(yaw_rad)])
-        return cls(float(np.hypot(rel[0], rel[1])), float(rel @ forward), float(rel @ right), float(depth_m),
-                   (float(point_ne_m[0]), float(point_ne_m[1])))
+        return rel @ forward, rel @ right
 
+    @classmethod
+    def of_points(cls, points_ne_m: np.ndarray, depth_m: np.ndarray, vip: VipReference, yaw_rad: float) -> ObstacleGeometry:
+        """The obstacle's nearest point to the VIP, with the lateral extent of its face (see the class)."""
+        ahead, right = cls.vip_frame(points_ne_m, vip, yaw_rad)
+        i = int(np.argmin(np.hypot(ahead, right)))
+        face = ahead <= ahead[i] + FACE_DEPTH_M
+        point = np.atleast_2d(np.asarray(points_ne_m, dtype=float))[i]
+        return cls(float(math.hypot(ahead[i], right[i])), float(ahead[i]), float(right[i]), float(np.atleast_1d(depth_m)[i]),
+                   (float(point[0]), float(point[1])), (float(right[face].min()), float(right[face].max())))
+
+
+
+#: How far behind an obstacle's nearest part (along the VIP's heading, metres) its face towards the VIP reaches:
+#: a person's body, a car's rear and the back of its roof; not the wall or car a detector's box also holds.
+FACE_DEPTH_M = 1.0
 
 #: No ground position: the box's foot is above the horizon.
 _NOWHERE = ObstacleGeometry(float("inf"), float("inf"), float("nan"), float("nan"), None)
@@ -283,15 +312,17 @@ def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_h
             points = origin + depth[:, None] * pixel_rays_world(cam, uu + 0.5, vv + 0.5, obs.drone_yaw_rad)
             raised = -points[:, 2] > min_height_m
             if raised.any():
-                points, depth = points[raised], depth[raised]
-                rel = points[:, :2] - vip.ground_ned_m[:2]
-                i = int(np.argmin(np.hypot(rel[:, 0], rel[:, 1])))
-                return ObstacleGeometry.of_point(points[i], float(depth[i]), vip, obs.drone_yaw_rad)
-    hit = ground_point(cam, 0.5 * (x1 + x2), float(y2), obs.drone_position_ned_m, obs.drone_yaw_rad)
-    if hit is None:
+                return ObstacleGeometry.of_points(points[raised], depth[raised], vip, obs.drone_yaw_rad)
+    # the box's bottom edge on the ground: its middle is the nearest part, its corners the extent
+    hits = [ground_point(cam, u, float(y2), obs.drone_position_ned_m, obs.drone_yaw_rad) for u in (0.5 * (x1 + x2), x1, x2)]
+    if hits[0] is None:
         return _NOWHERE
-    foot, foot_depth_m = hit
-    return ObstacleGeometry.of_point(foot, float(foot_depth_m), vip, obs.drone_yaw_rad)
+    foot, foot_depth_m = hits[0]
+    g = ObstacleGeometry.of_points(foot, np.array([foot_depth_m]), vip, obs.drone_yaw_rad)
+    if hits[1] is None or hits[2] is None:
+        return g
+    _ahead, right = ObstacleGeometry.vip_frame(np.array([hits[1][0][:2], hits[2][0][:2]]), vip, obs.drone_yaw_rad)
+    return replace(g, lateral_extent_m=(float(right.min()), float(right.max())))
 
 
 def assess_obstacles(obs: Observation, vip: VipReference, config: PlannerConfig) -> list[tuple[ObstacleAssessment, float]]:
@@ -311,7 +342,8 @@ def assess_obstacles(obs: Observation, vip: VipReference, config: PlannerConfig)
         else:
             level = Level.CLEAR
         out.append((ObstacleAssessment(det, g.distance_m, g.ahead_m, level, ground_ne_m=g.ground_ne_m, lateral_m=lateral,
-                                       in_lane=in_lane), g.depth_m))
+                                       in_lane=in_lane, lateral_extent_m=g.lateral_extent_m if lateral is not None else None),
+                    g.depth_m))
     return out
 
 
@@ -412,11 +444,8 @@ WALKABLE_GAP_SHARE = 0.5
 
 
 def _on_walkable_ground(walkable_share: np.ndarray | None, lo: float, hi: float) -> bool:
-    if walkable_share is None:
-        return True
-    cols = walkable_share[max(0, int(math.floor(lo))) : max(0, int(math.ceil(hi)))]
-    seen = cols[np.isfinite(cols)]
-    return seen.size == 0 or float(seen.mean()) >= WALKABLE_GAP_SHARE
+    """Columns ``lo``..``hi`` are free for the VIP: mostly walkable, or not judged (no mask, nothing seen)."""
+    return walkable_share is None or _judged_walkable(walkable_share, lo, hi) is not False
 
 
 def walkable_column_share(road_mask: np.ndarray, feet_rows_px: list[float], hidden_boxes: list[tuple[float, float, float, float]],
@@ -498,7 +527,10 @@ def passing_side(within: list[tuple[ObstacleAssessment, float]], lane_half_m: fl
     Algorithm 1 ranks the partitions by mean depth alone, so it may send the VIP round the far side of what
     stands in their way: "Go right" round a person 0.36 m right of the VIP's line walked them into that person
     (a step past the near edge is 0.1 m, past the far one 0.8 m).  The side is the one the VIP already stands
-    on, seen from the obstacle's nearest part.  ``kept``, the last decision's: while the same obstacle
+    on, seen from the middle of the obstacle's face (:attr:`ObstacleAssessment.lateral_centre_m`): the step
+    past its nearer edge is the shorter.  Its nearest part alone sent a VIP at the kerb "left" into the road
+    round a car parked across the footpath, whose nearest corner was 0.4 m right of their line and whose
+    face spanned 1.1 m left to 0.7 m right.  ``kept``, the last decision's: while the same obstacle
     (within :data:`SAME_OBSTACLE_M`) stays within half a lane (``lane_half_m / 2``) of the VIP's line, its way
     round is kept.  Decided afresh each time, a person 0.1 m off the line was passed "left", "right", "left" as
     the VIP swayed 0.3 m: the steps cancelled and the VIP walked into them.
@@ -507,7 +539,7 @@ def passing_side(within: list[tuple[ObstacleAssessment, float]], lane_half_m: fl
     if not in_lane:
         return None
     nearest = min(in_lane, key=lambda a: a.ahead_m)
-    lateral_m, where = float(nearest.lateral_m), nearest.ground_ne_m  # type: ignore[arg-type]
+    lateral_m, where = nearest.lateral_centre_m, nearest.ground_ne_m
     assert where is not None  # the filter above
     if (kept is not None and kept.side and abs(lateral_m) <= lane_half_m / 2.0
             and math.hypot(where[0] - kept.ground_ne_m[0], where[1] - kept.ground_ne_m[1]) <= SAME_OBSTACLE_M):
@@ -525,7 +557,7 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
     obs = _without_garbage(obs, reasons)
     vip = vip_reference(obs)
     if not vip.visible:
-        reasons.append("VIP not detected: distances measured from the image's bottom centre")
+        reasons.append(f"VIP not detected: distances measured from {vip.measured_from}")
     bounds = partition_bounds(cam.width_px, config.n_partitions)
 
     assessed = assess_obstacles(obs, vip, config)
@@ -535,10 +567,10 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
     intervals = [(a.detection.box[0], a.detection.box[2], d) for a, d in within]
     default_depth = vip.depth_m if math.isfinite(vip.depth_m) else config.vip.lookahead_m()
     walkable = None
+    hidden = [d.box for d in obs.obstacles] + ([obs.vip.box] if obs.vip is not None else [])
+    band_px = max(2, round(WALKABLE_BAND_SHARE * cam.height_px))
     if obs.road_mask is not None and within:
-        hidden = [d.box for d in obs.obstacles] + ([obs.vip.box] if obs.vip is not None else [])
-        walkable = walkable_column_share(obs.road_mask, [a.detection.box[3] for a, _ in within], hidden,
-                                         max(2, round(WALKABLE_BAND_SHARE * cam.height_px)))
+        walkable = walkable_column_share(obs.road_mask, [a.detection.box[3] for a, _ in within], hidden, band_px)
     free = free_space_widths(intervals, bounds, cam.fx, default_depth, walkable)
 
     if obs.depth_m is not None:
@@ -550,17 +582,24 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
 
     centre = config.n_partitions // 2
     passing = passing_side(within, config.vip.required_width_m / 2.0, kept_side)
+    passing, moved = _way_round_on_walkable_ground(passing, within, obs.road_mask, hidden, band_px, cam.fx,
+                                                   config.vip.required_width_m)
     side = passing.side if passing is not None else 0
-    if side:
+    if moved:
+        reasons.append(moved)
+    elif side:
         reasons.append(f"the nearest obstacle in the VIP's lane stands {'right' if side < 0 else 'left'} of their line: "
                        f"the way round is on the {'left' if side < 0 else 'right'}")
+    flank = flanking_side(within, config.vip.required_width_m / 2.0)
+    if flank:
+        reasons.append(f"a danger just beside the VIP's lane on the {'left' if flank < 0 else 'right'}: not towards it")
     heading: Heading | None = None
-    chosen = _first_with_room(_ranked(h_mean, free, side), free, config.vip.required_width_m, reasons)
+    chosen = _first_with_room(_ranked(h_mean, free, side, flank), free, config.vip.required_width_m, reasons)
     if chosen is None and walkable is not None and not any(a.detection.kind in CLOSURE_KINDS for a, _ in within):
         # No room on the walkable ground, and no closure: round people or a car on whatever ground is free,
         # as the paper does (a re-route round a person would throw the route away)
         free = free_space_widths(intervals, bounds, cam.fx, default_depth)
-        chosen = _first_with_room(_ranked(h_mean, free, side), free, config.vip.required_width_m, reasons)
+        chosen = _first_with_room(_ranked(h_mean, free, side, flank), free, config.vip.required_width_m, reasons)
         if chosen is not None:
             reasons.append("no room on the walkable ground: the way round leaves it")
     if chosen is not None:
@@ -599,17 +638,36 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
         vip_visible=vip.visible,
         time_s=obs.time_s,
         passing=passing,
+        flank=flank,
     )
 
 
-def _ranked(h_mean: list[float], free: FreeSpace, side: int) -> list[int]:
+def flanking_side(within: list[tuple[ObstacleAssessment, float]], lane_half_m: float) -> int:
+    """Where the nearest danger just beside the VIP's lane stands (-1 left, +1 right, 0 none): its nearest part
+    ahead of the VIP, outside the lane but within another half lane of it (``lane_half_m`` to twice that).
+
+    Not in their way, so Algorithm 1 may send the VIP towards it: the verge beyond a person standing 0.5 m
+    right of a VIP at the footpath's edge is open and deep, and "Stop! Person 1.3 m ahead. Go right."
+    stepped the crowd walk's VIP into them.  The partitions on its side come last (:func:`_ranked`); the
+    others keep their order, so a VIP who has room straight on is not told to step away.
+    """
+    beside = [a for a, _ in within if a.level is Level.DANGER and not a.in_lane and a.ahead_m >= 0.0
+              and a.lateral_m is not None and lane_half_m < abs(a.lateral_m) <= 2.0 * lane_half_m]
+    if not beside:
+        return 0
+    nearest = min(beside, key=lambda a: a.ahead_m)
+    return 1 if float(nearest.lateral_m) > 0.0 else -1  # type: ignore[arg-type]
+
+
+def _ranked(h_mean: list[float], free: FreeSpace, side: int, flank: int = 0) -> list[int]:
     """Algorithm 1's order of the partitions: farthest mean depth H first (= the paper's increasing MiDaS
     inverse depth); ties (to the centimetre) to the wider, then to the one nearest straight ahead.  Before
     all that, round an obstacle in the VIP's lane (``side``, :func:`passing_side`): the side they already
-    stand on, then straight on (the centre's gap may pass either side), and the far side last."""
+    stand on, then straight on (the centre's gap may pass either side), and the far side last; and towards
+    a danger just beside the lane (``flank``, :func:`flanking_side`) last of all."""
     n = len(h_mean)
     centre = n // 2
-    return sorted(range(n), key=lambda j: (on_far_side(j, n, side), side != 0 and j == centre,
+    return sorted(range(n), key=lambda j: (towards_side(j, n, flank), on_far_side(j, n, side), side != 0 and j == centre,
                                            -round(h_mean[j] if math.isfinite(h_mean[j]) else -1.0, 2),
                                            -round(free.widths_m[j], 2), abs(j - centre)))
 
@@ -625,6 +683,43 @@ def _first_with_room(order: list[int], free: FreeSpace, required_m: float, reaso
             continue
         return j
     return None
+
+
+def _way_round_on_walkable_ground(passing: PassingSide | None, within: list[tuple[ObstacleAssessment, float]],
+                                  road_mask: np.ndarray | None, hidden: list[tuple[float, float, float, float]],
+                                  band_px: int, fx: float, required_m: float) -> tuple[PassingSide | None, str | None]:
+    """The way round the obstacle in the VIP's lane, moved to its other side when the near edge's side is off
+    the walkable ground (the road beyond a car parked on the footpath) and the other side is on it.
+
+    The VIP's own side is the shorter step (:func:`passing_side`), but a VIP at the kerb told "Go left" round
+    a car parked half on the footpath steps into the road; told "Stop!" there again and again, the random
+    walk's VIP, who keeps to the footpath, stood in front of the car until a missed "Stop!" walked them
+    into it.  Judged on the columns the VIP needs (``required_m`` at the obstacle's depth) just beside its box,
+    in the band of rows round its own feet (another obstacle's, a car's in the road, would judge the road).
+    Returns the way round and, when it was moved, why.
+    """
+    if passing is None or road_mask is None:
+        return passing, None
+    target = next(((a, d) for a, d in within if a.in_lane and a.ground_ne_m == passing.ground_ne_m), None)
+    if target is None or not math.isfinite(target[1]) or target[1] <= 0.0:
+        return passing, None
+    (x1, _, x2, feet_px), need_px = target[0].detection.box, required_m * fx / target[1]
+    walkable = walkable_column_share(road_mask, [feet_px], hidden, band_px)
+    walkable_on = {-1: _judged_walkable(walkable, x1 - need_px, x1), 1: _judged_walkable(walkable, x2, x2 + need_px)}
+    near = passing.side
+    for side in ((near, -near) if near else (-1, 1)):
+        if walkable_on[side] is True and walkable_on[-side] is False and side != near:
+            why = (f"the {'left' if side > 0 else 'right'} side of the {target[0].detection.kind} in the VIP's lane is off "
+                   f"the walkable ground: the way round is on the {'left' if side < 0 else 'right'}")
+            return PassingSide(side, passing.ground_ne_m), why
+    return passing, None
+
+
+def _judged_walkable(walkable_share: np.ndarray, lo: float, hi: float) -> bool | None:
+    """Whether columns ``lo``..``hi`` are mostly walkable ground; None where none of them is seen."""
+    cols = walkable_share[max(0, int(math.floor(lo))) : max(0, int(math.ceil(hi)))]
+    seen = cols[np.isfinite(cols)]
+    return None if seen.size == 0 else bool(float(seen.mean()) >= WALKABLE_GAP_SHARE)
 
 
 def _gap_on_passing_side(free: FreeSpace, bounds: tuple[float, float], within: list[tuple[ObstacleAssessment, float]],

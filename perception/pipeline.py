@@ -26,6 +26,7 @@ for the benchmark.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -160,11 +161,14 @@ class PerceptionPipeline:
 
     # --- one frame --------------------------------------------------------------------
     def process(self, frame, drone_position_ned_m: np.ndarray | None = None, drone_yaw_rad: float | None = None,
-                time_s: float | None = None) -> PipelineResult:
+                time_s: float | None = None, vip_from_drone_m: tuple[float, float] | None = None) -> PipelineResult:
         """Run every stage on ``frame`` (a BGR image or a :class:`SimulatedFrame`).
 
         For a plain image the pose defaults to the camera at 3.5 m over the
-        origin looking north and time to frame_index / frame_rate.
+        origin looking north and time to frame_index / frame_rate.  ``vip_from_drone_m``: where the walk
+        thinks the VIP stands, (ahead, right) metres of the drone's heading, the reference if the camera
+        misses them (:attr:`Observation.vip_estimate_ne_m`).  Relative to the drone, so it holds in whatever
+        frame the frame is placed: a simulated street's own, or PX4's local frame for a real camera.
         """
         from_sim = isinstance(frame, SimulatedFrame)
         image = frame.image_bgr if from_sim else frame
@@ -210,7 +214,13 @@ class PerceptionPipeline:
         road_mask = self._road_mask(frame if from_sim else None, image, vip)
         timings["segment"] = time.perf_counter() - t0
 
-        obs = Observation(image, cam, vip, obstacles, road_mask, depth, np.asarray(position, dtype=float), float(yaw), float(t), self.frame_index)
+        estimate = None
+        if vip_from_drone_m is not None and all(math.isfinite(float(c)) for c in vip_from_drone_m[:2]):
+            ahead, right = float(vip_from_drone_m[0]), float(vip_from_drone_m[1])
+            estimate = (float(position[0]) + ahead * math.cos(yaw) - right * math.sin(yaw),
+                        float(position[1]) + ahead * math.sin(yaw) + right * math.cos(yaw))
+        obs = Observation(image, cam, vip, obstacles, road_mask, depth, np.asarray(position, dtype=float), float(yaw), float(t),
+                          self.frame_index, estimate)
         t0 = time.perf_counter()
         decision = self.planner.step(obs)
         timings["planner"] = time.perf_counter() - t0

@@ -9,14 +9,15 @@ partition.  Danger and road-edge warnings pass through undelayed: safety
 information must never wait.  Nor does a change that takes the VIP off the far
 side of what now stands in their lane (``LocalDecision.passing``): held for
 three frames at the walk's 2 Hz, "Go left" went on for 1.5 s after a person
-came into the VIP's lane on the left, and they stepped into that person.
+came into the VIP's lane on the left, and they stepped into that person.  Nor one away from a danger
+just beside the lane (``LocalDecision.flank``).
 """
 
 from __future__ import annotations
 
 import copy
 
-from perception.types import LocalDecision, on_far_side
+from perception.types import LocalDecision, on_far_side, towards_side
 
 
 class DecisionSmoother:
@@ -61,9 +62,13 @@ class DecisionSmoother:
 
 
 def _round_the_far_side(held: LocalDecision, raw: LocalDecision) -> bool:
-    """Whether the held heading leads round the far side of the obstacle now in the VIP's lane (towards it),
-    and ``raw`` has a heading to give instead (a re-route request still waits its frames)."""
+    """Whether the held heading leads round the far side of the obstacle now in the VIP's lane, or towards a
+    danger just beside it, and ``raw`` has a heading to give instead (a re-route request still waits its frames)."""
     passing, heading = raw.passing, held.heading
-    if passing is None or not passing.side or heading is None or raw.heading is None:
+    if heading is None or raw.heading is None:
+        return False
+    if towards_side(heading.partition, heading.n_partitions, raw.flank):  # a danger just beside the lane
+        return True
+    if passing is None or not passing.side:
         return False
     return on_far_side(heading.partition, heading.n_partitions, passing.side)

@@ -85,6 +85,9 @@ class Observation:
     drone_yaw_rad: float = 0.0
     time_s: float = 0.0
     frame_index: int = 0
+    # where the walk's VIP estimate (the phone's fixes fused with the camera's track) puts the VIP's feet,
+    # (north, east) in the same local frame: the planner's reference in a frame where the camera misses them
+    vip_estimate_ne_m: tuple[float, float] | None = None
 
     @property
     def height_above_ground_m(self) -> float:
@@ -108,10 +111,15 @@ class PassingSide:
     ground_ne_m: tuple[float, float]
 
 
+def towards_side(partition: int, n_partitions: int, side: int) -> bool:
+    """Whether ``partition`` (of ``n_partitions``) leads towards ``side`` (-1 left, +1 right; 0: none does)."""
+    return (partition - n_partitions // 2) * side > 0
+
+
 def on_far_side(partition: int, n_partitions: int, side: int) -> bool:
     """Whether ``partition`` (of ``n_partitions``) leads round the far side of an obstacle whose way round
     is ``side`` (:class:`PassingSide`): towards it, across the VIP's line."""
-    return (partition - n_partitions // 2) * side < 0
+    return towards_side(partition, n_partitions, -side)
 
 
 @dataclass
@@ -130,6 +138,16 @@ class ObstacleAssessment:
     lateral_m: float | None = None
     # its nearest part within the width the VIP sweeps (VipModel.required_width_m): it is in their way
     in_lane: bool = False
+    # (leftmost, rightmost) offset right of the VIP's line of its face towards the VIP, metres; None if unknown
+    lateral_extent_m: tuple[float, float] | None = None
+
+    @property
+    def lateral_centre_m(self) -> float:
+        """Which side of the VIP's line the obstacle stands: the middle of its face's lateral extent (the
+        nearest part's offset where the extent is unknown; NaN without a ground position)."""
+        if self.lateral_extent_m is not None:
+            return 0.5 * (self.lateral_extent_m[0] + self.lateral_extent_m[1])
+        return float("nan") if self.lateral_m is None else float(self.lateral_m)
 
     def to_json(self) -> dict:
         out = self.detection.to_json()
@@ -140,6 +158,7 @@ class ObstacleAssessment:
             approach_rate_m_s=None if self.approach_rate_m_s is None else round(self.approach_rate_m_s, 2),
             ground_ne_m=None if self.ground_ne_m is None else [round(float(v), 2) for v in self.ground_ne_m],
             lateral_m=None if self.lateral_m is None else round(self.lateral_m, 2),
+            lateral_extent_m=None if self.lateral_extent_m is None else [round(float(v), 2) for v in self.lateral_extent_m],
             in_lane=self.in_lane,
         )
         return out
@@ -199,6 +218,7 @@ class LocalDecision:
     vip_visible: bool = True
     time_s: float = 0.0
     passing: PassingSide | None = None  # the way round the nearest obstacle in the VIP's lane, if any
+    flank: int = 0  # where a danger just beside the VIP's lane stands (-1 left, +1 right): no heading towards it
 
     @property
     def road_edge_warning(self) -> bool:

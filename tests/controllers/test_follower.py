@@ -454,3 +454,32 @@ def test_a_target_reacquired_after_a_jump_starts_its_speed_change_afresh():
         assert est.add_fix(t, fix) and fresh.add_fix(t, fix)
     assert est.estimate(14.1).speed_m_s > 0.5  # moving: the change is read, not zeroed for standing
     assert est.estimate(14.1).speed_change_m_s2 == fresh.estimate(14.1).speed_change_m_s2 == 0.0
+
+
+def test_a_side_step_from_standing_is_not_a_turn():
+    """The guided walk's VIP, stopped and told "Go left" three times in a second (0.4 m steps), keeps facing
+    along the footpath: followed as a turn, "behind" swung 80 deg round to their side and the local planner,
+    which takes the drone's heading for the VIP's, sent them into a car.  Walking off that way is a turn."""
+    from controllers.vip_estimator import VipEstimator, VipEstimatorConfig
+    from sitl.route_walker import RouteWalker
+
+    def heading_after(config: VipEstimatorConfig, walk_off_s: float = 0.0) -> float:
+        walker = RouteWalker(np.array([[0.0, 0.0], [200.0, 0.0]]), speed_m_s=1.2, footpath_m=(-2.0, 2.0))
+        est = VipEstimator(config)
+        for i in range(300):  # 10 s north, then stopped for 20 s, told "Go left." at 13, 13.5 and 14 s
+            if i == 100:
+                walker.stop_for(1e9)
+            if i in (130, 135, 140):
+                walker.side_step(walker.side_step_target_m - 0.4)
+            walker.step(0.1)
+            est.add_fix(0.1 * (i + 1), np.append(walker.state().position_ned_m[:2], 0.0))
+        t, north, east = 30.0, *walker.state().position_ned_m[:2]
+        for k in range(1, int(round(walk_off_s / 0.1)) + 1):  # then they walk off west at 1.2 m/s
+            est.add_fix(t + 0.1 * k, np.array([north, east - 1.2 * 0.1 * k, 0.0]))
+        return est.estimate(t + walk_off_s).heading_rad
+
+    config = VipEstimatorConfig()
+    assert abs(heading_after(config)) < math.radians(15.0)
+    assert abs(heading_after(config, walk_off_s=4.0) + math.pi / 2) < math.radians(20.0)
+    # read as a turn (the rule off), the steps swing the heading round to the VIP's side
+    assert abs(heading_after(VipEstimatorConfig(side_step_window_s=0.0))) > math.radians(60.0)

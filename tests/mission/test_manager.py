@@ -693,6 +693,16 @@ def test_road_edge_warning_once_per_interval():
     assert all(cues.hazard_cues(0.5 * i, decision(0.5 * i, advice="straight", road_edges=edge)) == [] for i in range(1, 15))
 
 
+def test_no_step_away_from_the_edge_towards_a_danger_just_beside_the_lane():
+    """At the verge's edge, "move left" stepped the crowd walk's VIP into the person 0.7 m to their left: with
+    a danger just beside the lane on that side (LocalDecision.flank) the edge is said, no step."""
+    edge = [RoadEdge("right", (0.0, 0.0, 10.0, 10.0), 20.0, True)]
+    texts = [c.text for c in scheduler().hazard_cues(0.0, decision(0.0, advice="straight", road_edges=edge, flank=-1))]
+    assert texts == ["Edge of the path on your right."]
+    texts = [c.text for c in scheduler().hazard_cues(0.0, decision(0.0, advice="straight", road_edges=edge, flank=1))]
+    assert texts == ["Edge of the path on your right: move left."]
+
+
 def test_manager_says_the_car_once_in_guide():
     w = guiding_world()
     for _ in range(4):  # four decisions, 0.5 s apart

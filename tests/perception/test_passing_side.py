@@ -3,7 +3,7 @@ on, kept while the same obstacle stays near their line."""
 
 from __future__ import annotations
 
-from perception.local_planner import passing_side
+from perception.local_planner import flanking_side, passing_side
 from perception.types import SAME_OBSTACLE_M, Detection, Level, ObstacleAssessment, PassingSide
 
 LANE_HALF_M = 0.4
@@ -33,3 +33,25 @@ def test_the_way_round_one_person_does_not_flip_as_the_vip_sways():
     # another obstacle (further than SAME_OBSTACLE_M from the kept one) is decided on its own
     other = person(-0.1, east_m=20.0 + 2.0 * SAME_OBSTACLE_M)
     assert passing_side([other], LANE_HALF_M, PassingSide(-1, (5.0, 20.0))).side == 1
+
+
+def test_a_wide_obstacle_is_passed_past_its_nearer_edge_not_its_nearest_corner():
+    """A car parked across the VIP's line, 1.1 m of it left of their line and 0.7 m right: its nearest
+    corner stands 0.4 m right, which alone said "round it on the left", the longer step (1.35 m against 0.95 m)."""
+    car, d = person(0.4)
+    car.lateral_extent_m = (-1.1, 0.7)
+    assert car.lateral_centre_m < 0.0
+    assert passing_side([(car, d)], LANE_HALF_M).side == 1
+    car.lateral_extent_m = (-0.3, 1.5)  # most of it right of the line: round it on the left
+    assert passing_side([(car, d)], LANE_HALF_M).side == -1
+
+
+def test_a_danger_just_beside_the_lane_is_the_flank_not_a_way_round():
+    beside, d = person(0.6)  # outside the lane (0.4 m), within another half lane
+    assert not beside.in_lane and passing_side([(beside, d)], LANE_HALF_M) is None
+    assert flanking_side([(beside, d)], LANE_HALF_M) == 1
+    assert flanking_side([person(-0.7)], LANE_HALF_M) == -1
+    assert flanking_side([person(0.9)], LANE_HALF_M) == 0  # beyond it: nothing to keep away from
+    far, d = person(0.6, ahead_m=5.0)
+    far.level = Level.WARNING
+    assert flanking_side([(far, d)], LANE_HALF_M) == 0  # not yet a danger

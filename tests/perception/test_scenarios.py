@@ -233,3 +233,52 @@ def test_people_across_the_footpath_are_passed_off_it_but_a_closure_is_a_reroute
     else:
         assert not decision.reroute and decision.heading is not None, decision.reasons
         assert "no room on the walkable ground: the way round leaves it" in decision.reasons
+
+
+@pytest.mark.parametrize("car_east_m", [-1.45, -0.9])
+def test_a_car_parked_across_the_footpath_at_the_kerb_is_passed_on_the_footpath(car_east_m):
+    """A car parked half on the footpath, across the line of a VIP walking 0.3 m from the kerb: the way round
+    is on the footpath side, whichever of the car's edges is nearer.  Its nearest corner alone (and, with
+    the car's middle right of the VIP, the shorter step) said "Go left" into the road; the random walk's VIP,
+    kept to the footpath, was told "Stop!" in front of the car for 6 s and then walked into it."""
+    from mission.cue_policy import _advice
+    from perception.local_planner import PlannerConfig
+    from perception.vip_model import VipModel
+    from sitl.world import Scenario, parked_car, street
+
+    vip_east_m = -1.2  # kerb at -1.5 m, footpath to 2.0 m, road beyond the kerb
+    w = street()
+    w.add(parked_car(4.5, car_east_m, name="car on the footpath"))
+    scene = Scenario("car across the footpath", w, 0.0, vip_east_m, (-3.0, vip_east_m, -3.5))
+    frame = SyntheticCamera(scene.world).render(scene.drone_position_ned_m, scene.drone_yaw_rad, (0.0, vip_east_m), 0.0, 0.0)
+    config = PlannerConfig.for_guided_walk(VipModel(), 2.0)
+    decision = PerceptionPipeline(PipelineConfig(tracker="none", planner=config)).process(frame).decision
+    car = next(a for a in decision.obstacles if a.detection.kind == "car")
+    assert car.in_lane and car.lateral_extent_m is not None
+    left_m, right_m = car.lateral_extent_m  # the face seen from the VIP: the car's 1.8 m width across their line
+    assert left_m < -0.3 and right_m > 0.3 and 1.5 < right_m - left_m < 2.1, car.lateral_extent_m
+    assert decision.passing is not None and decision.passing.side == 1, decision.reasons
+    assert decision.heading is not None and decision.heading.angle_rad > 0 and _advice(decision) in ("right", "slightly right")
+
+
+def test_no_heading_towards_a_person_just_beside_the_lane():
+    """A person 1.6 m ahead, 0.55 m right of a VIP near the verge (outside their lane), a car parked 7 m on
+    over the line: by mean depth alone the open verge on the right is the way, and "Stop! Person 1.3 m
+    ahead. Go right." stepped the crowd walk's VIP into the person.  Straight on has room; right comes last."""
+    from perception.local_planner import PlannerConfig
+    from perception.vip_model import VipModel
+    from sitl.world import SHIRT_COLOURS, Scenario, parked_car, pedestrian, street
+
+    vip_east_m = 1.2  # footpath from the kerb at -1.5 m to 2.0 m, grass beyond
+    w = street()
+    w.add(pedestrian(1.6, 1.75, SHIRT_COLOURS[0], name="person beside the lane"))
+    w.add(parked_car(7.0, -0.5))
+    scene = Scenario("person beside the lane", w, 0.0, vip_east_m, (-3.0, vip_east_m, -3.5))
+    frame = SyntheticCamera(scene.world).render(scene.drone_position_ned_m, scene.drone_yaw_rad, (0.0, vip_east_m), 0.0, 0.0)
+    config = PlannerConfig.for_guided_walk(VipModel(), 2.0)
+    decision = PerceptionPipeline(PipelineConfig(tracker="none", planner=config)).process(frame).decision
+    person = next(a for a in decision.obstacles if a.detection.kind == "person")
+    assert person.level is Level.DANGER and not person.in_lane and person.lateral_m > 0.4
+    assert decision.flank == 1, decision.reasons
+    assert decision.heading is not None and decision.heading.name != "right", decision.reasons
+    assert decision.partition_mean_depth_m[2] > decision.partition_mean_depth_m[1]  # Algorithm 1 alone: "right"

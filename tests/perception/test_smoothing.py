@@ -55,3 +55,13 @@ def test_a_held_heading_round_the_far_side_of_what_is_now_in_the_lane_is_dropped
     s.smooth(decision(0))
     blocked = LocalDecision(heading=None, reroute=True, passing=PassingSide(1, (3.0, -0.2)))
     assert not s.smooth(blocked).reroute
+
+
+def test_a_held_heading_towards_a_danger_just_beside_the_lane_is_dropped_at_once():
+    s = DecisionSmoother(frames=3)
+    s.smooth(decision(2))  # right
+    straight = LocalDecision(heading=Heading(1, 3, 0.0, "straight", 2.0), flank=1)  # a person just right of the lane
+    assert s.smooth(straight).heading.name == "straight"
+    s = DecisionSmoother(frames=3)
+    s.smooth(decision(2))
+    assert s.smooth(LocalDecision(heading=Heading(1, 3, 0.0, "straight", 2.0), flank=-1)).heading.name == "right"
