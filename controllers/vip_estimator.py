@@ -121,9 +121,9 @@ class VipEstimatorConfig:
     # side_step_min_angle_deg off their heading, slower than side_step_max_speed_m_s, keeps their heading.
     # Followed, the guided walk's "Go left" steps (0.4 m at up to 0.4 m/s) swung "behind" 80 deg round to
     # the VIP's side, and the planner, which takes the drone's heading for the VIP's, sent them into a car.
-    side_step_window_s: float = 1.5
-    side_step_min_angle_deg: float = 60.0
-    side_step_max_speed_m_s: float = 0.7
+    side_step_window_s: float = 1.5  # stood this recently: a move off the heading may be a side step (0: off)
+    side_step_min_angle_deg: float = 60.0  # further off the heading than this is sideways
+    side_step_max_speed_m_s: float = 0.7  # and slower than this: a step, not a walk off that way
 
 
 @dataclass(frozen=True)
