@@ -6,7 +6,11 @@ primitive, restricted to the primitive's screen-space rectangle (its
 bounding box projected with the shared ``perception.camera.CameraModel``).
 That keeps a 640x480 frame well inside the closed loop's 30 fps budget on a
 laptop CPU, and the depth map and masks come out exact, like a simulator's
-depth and segmentation cameras.
+depth and segmentation cameras.  What does not change between frames is
+kept: the camera-frame pixel rays (per camera model), each object's pieces
+and their corners, the ground's slot tables and box faces' shade levels;
+and a box across the camera plane is ray-tested only where its front part
+projects (``SyntheticCamera._clipped_rect``), not over the whole image.
 
 Outputs follow the camera model's conventions: depth is the optical-frame z
 in metres (``far_plane_m`` where a ray hits nothing), the image is 8-bit BGR
@@ -21,6 +25,8 @@ from __future__ import annotations
 
 import collections
 import math
+import sys
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -174,16 +180,25 @@ class SyntheticCamera:
         sun = np.asarray(sun_direction_ned, dtype=float)
         self._to_sun = sun / np.linalg.norm(sun)  # unit vector from surface towards the sun
         self._ambient = float(ambient)
+        self._shading = _Shading(self._to_sun, self._ambient)
         self._rng = np.random.default_rng(seed)
         self._palette = _Palette()
         self._grass_id = self._palette.id(Material(GRASS_RGB))
         for strip in world.strips:
             self._palette.id(strip.material)
         self._strip_edges, self._strip_labels, self._strip_materials = self._strip_lookup()
-        self._split_cache: dict[int, list] = {}
+        ground_level = _shade_level(self._ambient + (1 - self._ambient) * max(0.0, -float(self._to_sun[2])))
+        # Per ground slot (the strip intervals, then one more slot for the sky): label and colour code
+        # (material * _SHADE_LEVELS + shade level), so the ground is two table look-ups per pixel.
+        self._slot_labels = np.append(self._strip_labels, np.uint8(Label.SKY))
+        self._slot_codes = np.append(self._strip_materials.astype(np.uint16) * _SHADE_LEVELS + ground_level,
+                                     np.uint16(_SHADE_LEVELS - 1))  # the sky: material 0, full level
+        self._split_cache: dict[int, tuple] = {}
         self._table_key: tuple | None = None
         self._table = np.zeros((1, 3), dtype=np.uint8)
-        self._rays_cache: dict[float, np.ndarray] = {}
+        self._down: tuple[np.ndarray, np.ndarray] | None = None  # (down component, its clamped inverse)
+        self._rays_cache: collections.OrderedDict[float, np.ndarray] = collections.OrderedDict()
+        self._rays_lock = threading.Lock()
         self._queue: collections.deque[CameraFrame] = collections.deque()
 
     # --- public API -------------------------------------------------------------------
@@ -239,14 +254,47 @@ class SyntheticCamera:
 
     # --- ray casting --------------------------------------------------------------------
     def _rays(self, yaw_rad: float) -> np.ndarray:
+        """World ray directions (3, H, W) float32 for ``yaw_rad``: ``CameraModel.pixel_rays_world``, cheaper.
+
+        ``pixel_rays_world`` is ``pixel_rays_camera() @ rotation_world_to_camera(yaw)``; building the
+        camera-frame rays (meshgrid and stack, ~12 ms) is most of its cost and depends on neither the
+        yaw nor the world, so it is built once per camera model (``_camera_rays``: a route scene has a
+        ``SyntheticCamera`` per leg) and only the product is taken per yaw: the same float64 product,
+        so the same rays bit for bit (``tests/sitl/test_camera_render.py`` checks it).
+
+        The drone's yaw changes from frame to frame in a walk, so a table is seldom reused: the cache
+        is small (a hovering drone or a test still hits it), and the table evicted from it is written
+        over rather than allocated afresh (fresh memory costs page faults, ~0.5 ms a frame).  An
+        evicted table still held by a render in another thread is left alone.
+        """
         key = round(yaw_rad, 6)
-        rays = self._rays_cache.get(key)
-        if rays is None:
-            if len(self._rays_cache) > 128:
-                self._rays_cache.clear()
-            rays = np.ascontiguousarray(self.camera.pixel_rays_world(yaw_rad).transpose(2, 0, 1), dtype=np.float32)
+        with self._rays_lock:
+            rays = self._rays_cache.get(key)
+            if rays is not None:
+                self._rays_cache.move_to_end(key)
+                return rays
+            spare = None
+            if len(self._rays_cache) >= _RAYS_CACHED:
+                _, spare = self._rays_cache.popitem(last=False)
+                if sys.getrefcount(spare) > 2:  # this name and the call's argument: anything more is a render
+                    spare = None
+            world = _camera_rays(self.camera) @ self.camera.rotation_world_to_camera(yaw_rad)
+            rays = spare if spare is not None else np.empty(world.shape[2:] + world.shape[:2], dtype=np.float32)
+            np.copyto(rays, world.transpose(2, 0, 1))  # float64 -> float32, rounded to nearest
             self._rays_cache[key] = rays
         return rays
+
+    def _inverse_down(self, rd: np.ndarray) -> np.ndarray:
+        """1 / (down component of each ray), inf at or above the horizon.
+
+        The down component does not depend on the yaw (the yaw turns the rays about the down axis), so
+        the inverse is kept per camera; it is rebuilt if ``rd`` ever differs (one cheap comparison).
+        """
+        if self._down is None or not np.array_equal(self._down[0], rd):
+            with np.errstate(divide="ignore"):
+                inv = np.where(rd > 1e-6, np.float32(1.0) / rd, np.float32(np.inf)).astype(np.float32)
+            self._down = (rd.copy(), inv)
+        return self._down[1]
 
     def _cast(self, position: np.ndarray, yaw_rad: float, objects: list[SceneObject], time_s: float) -> CameraFrame:
         cam = self.camera
@@ -255,50 +303,63 @@ class SyntheticCamera:
         origin = cam.camera_position_ned(position, yaw_rad).astype(np.float32)
         rn, re, rd = rays[0], rays[1], rays[2]
 
-        # Ground plane down = 0 (only rays going down can hit it).
-        inv_rd = self._inverse_down(yaw_rad, rd)
+        # Ground plane down = 0 (only rays going down can hit it).  Each ground pixel falls in a slot
+        # (a strip interval, or the sky slot), whose label and colour code are looked up.  ``code``
+        # is material * _SHADE_LEVELS + shade level: the colour table's row, one array for both.
+        inv_rd = self._inverse_down(rd)
         t_ground = inv_rd * np.float32(-origin[2])  # inf for rays at or above the horizon
         hit_ground = t_ground < self.far_plane_m
         depth = np.minimum(t_ground, np.float32(self.far_plane_m))
-        east = origin[1] + t_ground * re
+        with np.errstate(invalid="ignore"):  # inf * 0 east of a sky ray: NaN, and that pixel is sky
+            east = np.multiply(t_ground, re, out=t_ground)  # t_ground is not needed after this
+            east += origin[1]
         slot = np.zeros((h, w), dtype=np.uint8)
+        ge = np.empty((h, w), dtype=bool)
         for edge in self._strip_edges:  # a few compares beat searchsorted here
-            slot += east >= edge
-        labels = np.where(hit_ground, self._strip_labels[slot], np.uint8(Label.SKY))
-        material = np.where(hit_ground, self._strip_materials[slot], np.uint8(0))
-        ground_level = _shade_level(self._ambient + (1 - self._ambient) * max(0.0, -float(self._to_sun[2])))
-        shade = np.where(hit_ground, np.uint8(ground_level), np.uint8(_SHADE_LEVELS - 1))
+            np.greater_equal(east, edge, out=ge)
+            slot += ge
+        if not hit_ground.all():
+            np.copyto(slot, np.uint8(len(self._slot_labels) - 1), where=~hit_ground)
+        slot_index = slot.astype(np.intp)  # converted once for both look-ups
+        labels = self._slot_labels.take(slot_index, mode="clip")
+        code = self._slot_codes.take(slot_index, mode="clip")
         instances = np.zeros((h, w), dtype=np.int32)
 
         rects: dict[int, tuple[int, int, int, int]] = {}
-        pieces = [(index, prim) for index, obj in enumerate(objects, start=1) for prim in self._split(obj)]
-        screen = self._screen_rects([prim for _, prim in pieces], position, yaw_rad)
+        pieces = [(index, piece) for index, obj in enumerate(objects, start=1) for piece in self._split(obj)]
+        screen = self._screen_rects(pieces, position, yaw_rad)
         by_object: dict[int, list] = collections.defaultdict(list)
-        for (index, prim), rect in zip(pieces, screen):
+        for (index, piece), rect in zip(pieces, screen):
             if rect is not None:
-                by_object[index].append((prim, rect))
-        for index, obj in enumerate(objects, start=1):
-            union: list[int] | None = None
-            for prim, rect in by_object.get(index, ()):
-                u0, v0, u1, v1 = rect
-                union = list(rect) if union is None else [min(union[0], u0), min(union[1], v0), max(union[2], u1), max(union[3], v1)]
-                sub_rays = (rn[v0:v1, u0:u1], re[v0:v1, u0:u1], rd[v0:v1, u0:u1])
-                d_sub = depth[v0:v1, u0:u1]
-                t, cos_sun = self._intersect(prim, origin, sub_rays)
-                closer = t < d_sub
-                if not closer.any():
-                    continue
-                d_sub[closer] = t[closer]
-                labels[v0:v1, u0:u1][closer] = obj.label
-                material[v0:v1, u0:u1][closer] = self._palette.id(prim.material)
-                lit = self._ambient + (1 - self._ambient) * np.maximum(cos_sun[closer], 0.0)
-                shade[v0:v1, u0:u1][closer] = (lit * (_SHADE_LEVELS - 1) + 0.5).astype(np.uint8)
-                instances[v0:v1, u0:u1][closer] = index
-            if union is not None:
-                rects[index] = (union[0], union[1], union[2], union[3])
+                by_object[index].append((piece, rect))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            for index, obj in enumerate(objects, start=1):
+                union: list[int] | None = None
+                for piece, (rect, cast) in by_object.get(index, ()):
+                    u0, v0, u1, v1 = rect
+                    union = list(rect) if union is None else [min(union[0], u0), min(union[1], v0), max(union[2], u1), max(union[3], v1)]
+                    if cast is None:
+                        continue
+                    u0, v0, u1, v1 = cast
+                    window = (slice(v0, v1), slice(u0, u1))
+                    t, levels, face = piece.intersect(origin, (rn[window], re[window], rd[window]), self._shading)
+                    d_sub = depth[window]
+                    closer = t < d_sub
+                    if not closer.any():
+                        continue
+                    base = np.uint16(self._palette.id(piece.prim.material) * _SHADE_LEVELS)
+                    if face is None:  # a shade level per pixel
+                        colour = np.add(levels, base, dtype=np.uint16)
+                    else:  # a shade level per face: face indexes ``levels``
+                        colour = (levels + base).take(face)
+                    np.copyto(d_sub, t, where=closer)
+                    np.copyto(labels[window], np.uint8(obj.label), where=closer)
+                    np.copyto(code[window], colour, where=closer)
+                    np.copyto(instances[window], np.int32(index), where=closer)
+                if union is not None:
+                    rects[index] = (union[0], union[1], union[2], union[3])
 
-        index = material.astype(np.uint16) * _SHADE_LEVELS + shade
-        image = np.take(self._colour_table(), index, axis=0)
+        image = np.take(self._colour_table(), code, axis=0)
         return CameraFrame(
             image_bgr=image,
             depth_m=depth,
@@ -311,16 +372,6 @@ class SyntheticCamera:
             objects=objects,
             rects=rects,
         )
-
-    def _inverse_down(self, yaw_rad: float, rd: np.ndarray) -> np.ndarray:
-        """1 / (down component of each ray), inf at or above the horizon; cached per yaw."""
-        key = ("inv", round(yaw_rad, 6))
-        cached = self._rays_cache.get(key)
-        if cached is None:
-            with np.errstate(divide="ignore"):
-                cached = np.where(rd > 1e-6, np.float32(1.0) / rd, np.float32(np.inf)).astype(np.float32)
-            self._rays_cache[key] = cached
-        return cached
 
     def _colour_table(self) -> np.ndarray:
         """(materials x shade levels, 3) uint8 BGR, with the brightness folded in."""
@@ -337,8 +388,8 @@ class SyntheticCamera:
     def _strip_lookup(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sorted east edges and, per interval, label and material (grass outside strips).
 
-        One ``searchsorted`` then labels every ground pixel, instead of a
-        masked assignment per strip.
+        Counting the edges at or west of a pixel gives its interval, so every
+        ground pixel is labelled by a table look-up, not a masked assignment per strip.
         """
         edges = sorted({e for s in self.world.strips for e in (s.east_min_m, s.east_max_m)})
         labels = [int(Label.GRASS)]
@@ -352,70 +403,114 @@ class SyntheticCamera:
         materials.append(self._grass_id)
         return np.array(edges, dtype=np.float32), np.array(labels, dtype=np.uint8), np.array(materials, dtype=np.uint8)
 
-    def _split(self, obj: SceneObject) -> list:
-        """The object's primitives with long boxes cut into short pieces.
+    def _split(self, obj: SceneObject) -> list[_Piece]:
+        """The object's primitives, long boxes cut into short pieces, each with its bounding-box corners.
 
         A kerb or a wall 100 m long projects onto most of the image; cut into
         3 m pieces each piece has a small screen rectangle, which is what
-        makes the per-primitive ray test cheap.
+        makes the per-primitive ray test cheap.  Kept per object (the street's
+        objects live for the whole walk), with their corners, so a frame only
+        projects them.
         """
         key = id(obj)
         cached = self._split_cache.get(key)
         if cached is not None and cached[0] is obj:
             return cached[1]
-        pieces: list = []
+        pieces: list[_Piece] = []
         for prim in obj.primitives:
             if isinstance(prim, Box) and prim.max_ned_m[0] - prim.min_ned_m[0] > 3.0:
                 edges = np.arange(prim.min_ned_m[0], prim.max_ned_m[0], 3.0).tolist() + [prim.max_ned_m[0]]
                 for a, b in zip(edges[:-1], edges[1:]):
-                    pieces.append(Box((a, prim.min_ned_m[1], prim.min_ned_m[2]), (b, prim.max_ned_m[1], prim.max_ned_m[2]), prim.material))
+                    pieces.append(_Piece(Box((a, prim.min_ned_m[1], prim.min_ned_m[2]), (b, prim.max_ned_m[1], prim.max_ned_m[2]), prim.material)))
             else:
-                pieces.append(prim)
+                pieces.append(_Piece(prim))
         if len(self._split_cache) > 4096:
             self._split_cache.clear()
         self._split_cache[key] = (obj, pieces)
         return pieces
 
-    def _screen_rects(self, prims: list, position: np.ndarray, yaw_rad: float) -> list[tuple[int, int, int, int] | None]:
-        """Per primitive, the pixel rectangle containing its projection (None if off-screen).
+    def _screen_rects(self, pieces: list[tuple[int, _Piece]], position: np.ndarray, yaw_rad: float) -> list:
+        """Per piece, None (off-screen) or (rect, cast): the pixel rectangle containing its projection,
+        as the frame reports it, and the one to ray-test (None: nothing of it can be on screen).
 
         All bounding-box corners are projected in one call: per-primitive
         projection calls cost more than the ray tests of small primitives.
+        A box that straddles the camera plane (part of it behind the camera)
+        has no projected rectangle; the frame reports the whole image for it,
+        as it always has, but only the rectangle of the part in front of the
+        camera is ray-tested (``_clipped_rect``): a kerb piece under the drone
+        would otherwise cost a full-frame ray test.
         """
-        if not prims:
+        if not pieces:
             return []
-        corners = np.empty((len(prims), 8, 3))
-        for i, prim in enumerate(prims):
-            lo, hi = SceneObject(Label.SKY, [prim]).bounds_ned_m()
-            corners[i] = [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-        uv, z = self.camera.project(corners.reshape(-1, 3), position, yaw_rad)
+        corners = np.concatenate([piece.corners for _, piece in pieces])
+        uv, z = self.camera.project(corners, position, yaw_rad)
         uv = uv.reshape(-1, 8, 2)
         z = z.reshape(-1, 8)
         w, h = self.camera.width_px, self.camera.height_px
-        out: list[tuple[int, int, int, int] | None] = []
-        for i in range(len(prims)):
-            if np.all(z[i] <= 1e-3):
-                out.append(None)
-                continue
-            if np.any(z[i] <= 1e-3):
-                u0, v0, u1, v1 = 0, 0, w, h  # straddles the camera plane: test everywhere
-            else:
-                u0 = int(max(0, math.floor(uv[i, :, 0].min())))
-                v0 = int(max(0, math.floor(uv[i, :, 1].min())))
-                u1 = int(min(w, math.ceil(uv[i, :, 0].max()) + 1))
-                v1 = int(min(h, math.ceil(uv[i, :, 1].max()) + 1))
-            out.append((u0, v0, u1, v1) if u0 < u1 and v0 < v1 else None)
+        behind = z <= 1e-3
+        all_behind = behind.all(axis=1)
+        straddles = behind.any(axis=1) & ~all_behind
+        with np.errstate(invalid="ignore"):  # NaN pixels of corners behind the camera: those rows are not used
+            u0 = np.maximum(0.0, np.floor(uv[:, :, 0].min(axis=1)))
+            v0 = np.maximum(0.0, np.floor(uv[:, :, 1].min(axis=1)))
+            u1 = np.minimum(float(w), np.ceil(uv[:, :, 0].max(axis=1)) + 1)
+            v1 = np.minimum(float(h), np.ceil(uv[:, :, 1].max(axis=1)) + 1)
+            visible = (u0 < u1) & (v0 < v1) & ~behind.any(axis=1)
+        out: list = [None] * len(pieces)
+        for i in np.flatnonzero(visible).tolist():
+            rect = (int(u0[i]), int(v0[i]), int(u1[i]), int(v1[i]))
+            out[i] = (rect, rect)
+        for i in np.flatnonzero(straddles).tolist():
+            out[i] = ((0, 0, w, h), self._clipped_rect(pieces[i][1].corners, position, yaw_rad))
         return out
 
-    def _intersect(self, prim, origin: np.ndarray, rays: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """Ray parameter t (= camera depth, inf on a miss) and cos(normal, sun) per ray."""
-        if isinstance(prim, Box):
-            return _intersect_box(prim, origin, rays, self._to_sun)
-        if isinstance(prim, Cylinder):
-            return _intersect_cylinder(prim, origin, rays, self._to_sun)
-        if isinstance(prim, Sphere):
-            return _intersect_sphere(prim, origin, rays, self._to_sun)
-        raise TypeError(f"unknown primitive {type(prim).__name__}")
+    def _clipped_rect(self, corners: np.ndarray, position: np.ndarray, yaw_rad: float) -> tuple[int, int, int, int] | None:
+        """Pixel rectangle containing the projection of the part of a box (8 corners) in front of the camera.
+
+        That part is the box cut by the plane ``z = _CLIP_Z_M``: its vertices
+        are the corners in front and the points where the box's edges cross
+        the plane, and its projection lies in their projections' bounding
+        rectangle (a convex body's projection is its vertices' hull).  The
+        caster's hits are at depth > ``_EPS``, far in front of that plane, so
+        nothing that can be drawn is cut off.
+
+        The caster casts from the float32 rounding of the camera's position
+        (up to ~1e-4 m off within 1.5 km of the origin), which turns a hit at
+        distance d by up to ~700 * 1e-4 / d pixels from where this projection
+        puts it: the rectangle gets ``_CLIP_MARGIN_PX`` more on each side than
+        the plain one, and a camera within ``_CLIP_NEAR_M`` of the box (where
+        that could exceed the margin) tests the whole image, as before.
+        """
+        w, h = self.camera.width_px, self.camera.height_px
+        cam = self.camera
+        centre = cam.camera_position_ned(position, yaw_rad)
+        lo, hi = corners[0], corners[-1]
+        gap = np.maximum(np.maximum(lo - centre, centre - hi), 0.0)
+        if float(np.dot(gap, gap)) < _CLIP_NEAR_M**2:
+            return (0, 0, w, h)
+        p = (corners - centre) @ cam.rotation_world_to_camera(yaw_rad).T
+        z = p[:, 2]
+        front = z >= _CLIP_Z_M
+        points = [p[front]]
+        a, b = p[_BOX_EDGES[:, 0]], p[_BOX_EDGES[:, 1]]
+        za, zb = a[:, 2], b[:, 2]
+        cross = (za < _CLIP_Z_M) != (zb < _CLIP_Z_M)
+        if cross.any():
+            a, b, za, zb = a[cross], b[cross], za[cross], zb[cross]
+            points.append(a + ((_CLIP_Z_M - za) / (zb - za))[:, None] * (b - a))
+        pts = np.concatenate(points)
+        if len(pts) == 0:
+            return None
+        zs = np.maximum(pts[:, 2], _CLIP_Z_M)  # the crossing points are on the plane, up to rounding
+        u = cam.fx * pts[:, 0] / zs + cam.cx
+        v = cam.fy * pts[:, 1] / zs + cam.cy
+        m = _CLIP_MARGIN_PX
+        u0 = int(max(0.0, math.floor(float(u.min())) - m))
+        v0 = int(max(0.0, math.floor(float(v.min())) - m))
+        u1 = int(min(float(w), math.ceil(float(u.max())) + 1 + m))
+        v1 = int(min(float(h), math.ceil(float(v.max())) + 1 + m))
+        return (u0, v0, u1, v1) if u0 < u1 and v0 < v1 else None
 
     def _apply_noise(self, frame: CameraFrame) -> None:
         noise = self.noise
@@ -432,77 +527,183 @@ class SyntheticCamera:
 
 _EPS = 1e-4
 _SHADE_LEVELS = 32
+#: yaws whose ray tables are kept (3.7 MB each at 640x480)
+_RAYS_CACHED = 2
+#: a box straddling the camera plane is cut at this depth (far inside _EPS, the nearest hit) ...
+_CLIP_Z_M = 1e-6
+#: ... its clipped rectangle gets this many pixels more on each side ...
+_CLIP_MARGIN_PX = 2
+#: ... and a camera closer than this to the box ray-tests the whole image
+_CLIP_NEAR_M = 0.05
+#: the 12 edges of a box, as pairs of indices of its corners (ordered x-major, then y, then z)
+_BOX_EDGES = np.array([(i, i | bit) for i in range(8) for bit in (1, 2, 4) if not i & bit])
+
+
+_CAMERA_RAYS: dict[CameraModel, np.ndarray] = {}
+
+
+def _camera_rays(camera: CameraModel) -> np.ndarray:
+    """``camera.pixel_rays_camera()`` (float64, (H, W, 3)), built once per camera model and shared (read-only)."""
+    rays = _CAMERA_RAYS.get(camera)
+    if rays is None:
+        rays = camera.pixel_rays_camera()
+        rays.flags.writeable = False
+        if len(_CAMERA_RAYS) >= 8:
+            _CAMERA_RAYS.clear()
+        _CAMERA_RAYS[camera] = rays
+    return rays
 
 
 def _shade_level(lit: float) -> int:
     return int(round(min(max(lit, 0.0), 1.0) * (_SHADE_LEVELS - 1)))
 
 
-def _intersect_box(box: Box, o: np.ndarray, rays, to_sun: np.ndarray):
-    # Slab method.  A ray exactly parallel to a slab gives +-inf (or NaN when it
-    # lies on the face); NaN fails every comparison below, i.e. counts as a miss.
-    t_near = t_far = axis_near = None
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for axis in range(3):
-            inv = np.float32(1.0) / rays[axis]
-            t1 = (np.float32(box.min_ned_m[axis] - o[axis])) * inv
-            t2 = (np.float32(box.max_ned_m[axis] - o[axis])) * inv
-            lo = np.minimum(t1, t2)
-            hi = np.maximum(t1, t2, out=t1)
-            if t_near is None:
-                t_near, t_far, axis_near = lo, hi, np.zeros(lo.shape, dtype=np.int8)
-            else:
-                axis_near[lo > t_near] = axis
-                np.maximum(t_near, lo, out=t_near)
-                np.minimum(t_far, hi, out=t_far)
-        hit = (t_far >= t_near) & (t_near > _EPS)
-    t = np.where(hit, t_near, np.float32(np.inf))
-    # Face normal = -sign(ray component) along the entering axis.
-    cos_sun = np.zeros(t.shape, dtype=np.float32)
+def _shade_levels(cos_sun: np.ndarray, ambient: float) -> np.ndarray:
+    """Shade level (uint8) per float32 cos(normal, sun): ambient plus diffuse, quantised.
+
+    Element-wise float32, so a face's level computed once equals the level of each of its pixels.
+    Pixels that miss may hold NaN or inf (cast to an arbitrary level: never drawn).
+    """
+    lit = ambient + (1 - ambient) * np.maximum(cos_sun, 0.0)
+    return (lit * (_SHADE_LEVELS - 1) + 0.5).astype(np.uint8)
+
+
+class _Shading:
+    """A camera's sun (``to_sun``, unit NED vector towards it) and ambient light, with box faces' shade levels.
+
+    A box face's normal is an axis, so its level depends only on which way
+    it faces: ``box_levels(signs)`` is kept per combination (27 at most).
+    """
+
+    def __init__(self, to_sun: np.ndarray, ambient: float) -> None:
+        self.to_sun = to_sun
+        self.ambient = ambient
+        self._box: dict[tuple[int, int, int], np.ndarray] = {}
+
+    def box_levels(self, signs: tuple[int, int, int]) -> np.ndarray:
+        """Shade level (uint8) of the face a ray enters by, per axis, for rays going ``signs`` along each axis.
+
+        The face's normal is -sign along the axis: cos(normal, sun) = -sign * to_sun[axis], rounded to
+        float32 as the per-pixel shading rounds it.
+        """
+        levels = self._box.get(signs)
+        if levels is None:
+            cos_sun = np.array([-s * self.to_sun[axis] for axis, s in enumerate(signs)], dtype=np.float32)
+            levels = self._box[signs] = _shade_levels(cos_sun, self.ambient)
+        return levels
+
+
+class _Piece:
+    """A primitive as the caster tests it: its bounding-box corners (for the screen rectangle) and its ray test.
+
+    ``intersect(origin, rays, shading)`` gives, per ray of the window,
+    t (the camera depth, inf on a miss) and the shade: ``(levels, None)`` with
+    a level per pixel, or ``(levels, face)`` with a level per face and each
+    pixel's face index.  Callers run it under ``np.errstate`` that ignores
+    divide, invalid and overflow (rays parallel to a face, misses).
+    """
+
+    __slots__ = ("corners", "intersect", "prim")
+
+    def __init__(self, prim) -> None:
+        if isinstance(prim, Box):
+            test = _intersect_box
+        elif isinstance(prim, Cylinder):
+            test = _intersect_cylinder
+        elif isinstance(prim, Sphere):
+            test = _intersect_sphere
+        else:
+            raise TypeError(f"unknown primitive {type(prim).__name__}")
+        self.prim = prim
+        self.intersect = lambda origin, rays, shading: test(prim, origin, rays, shading)
+        lo, hi = SceneObject(Label.SKY, [prim]).bounds_ned_m()
+        self.corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])], dtype=float)
+
+
+def _intersect_box(box: Box, o: np.ndarray, rays, shading: _Shading):
+    """Slab method, shaded per face.
+
+    A ray exactly parallel to a slab gives +-inf (or NaN when it lies on the
+    face); NaN fails every comparison below, i.e. counts as a miss.  The face
+    a ray enters by is the first axis whose slab entry is the latest; on a hit
+    (entry > _EPS > 0) that slab's entry and exit are both ahead, so the ray's
+    sign along that axis is the sign of (face - origin): each axis has one
+    visible face, one normal and one shade level for the whole box.
+    """
+    t_near = t_far = None
+    face = None
+    signs = [0, 0, 0]  # per axis, the way a ray entering the box there goes (0: it cannot enter there)
     for axis in range(3):
-        on = hit & (axis_near == axis)
-        cos_sun[on] = -np.sign(rays[axis][on]) * to_sun[axis]
-    return t, cos_sun
+        near_gap = np.float32(box.min_ned_m[axis] - o[axis])
+        far_gap = np.float32(box.max_ned_m[axis] - o[axis])
+        if near_gap > 0 and far_gap > 0:
+            signs[axis] = 1
+        elif near_gap < 0 and far_gap < 0:
+            signs[axis] = -1
+        inv = np.float32(1.0) / rays[axis]
+        t1 = near_gap * inv
+        t2 = far_gap * inv
+        lo = np.minimum(t1, t2)
+        hi = np.maximum(t1, t2, out=t1)
+        if t_near is None:
+            t_near, t_far = lo, hi
+        else:
+            later = lo > t_near
+            if face is None:
+                face = later.view(np.uint8)  # 0: the first axis, 1: this one
+            else:
+                np.copyto(face, np.uint8(axis), where=later)
+            np.maximum(t_near, lo, out=t_near)
+            np.minimum(t_far, hi, out=t_far)
+    hit = t_far >= t_near
+    hit &= t_near > _EPS
+    t = np.where(hit, t_near, np.float32(np.inf))
+    return t, shading.box_levels((signs[0], signs[1], signs[2])), face
 
 
-def _intersect_cylinder(cyl: Cylinder, o: np.ndarray, rays, to_sun: np.ndarray):
+def _intersect_cylinder(cyl: Cylinder, o: np.ndarray, rays, shading: _Shading):
+    """Side (a quadratic in the horizontal plane) and top cap; the cap only when the camera is above it."""
     rn, re, rd = rays
+    to_sun = shading.to_sun
     dn, de = o[0] - cyl.north_m, o[1] - cyl.east_m
     a = rn * rn + re * re
     b = 2.0 * (dn * rn + de * re)
     c = dn * dn + de * de - cyl.radius_m**2
     disc = b * b - 4.0 * a * c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_side = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
-        down_side = o[2] + t_side * rd
-        side_ok = (disc >= 0) & (a > 1e-12) & (t_side > _EPS) & (down_side >= cyl.top_down_m) & (down_side <= cyl.bottom_down_m)
+    t_side = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
+    down_side = o[2] + t_side * rd
+    side_ok = (disc >= 0) & (a > 1e-12) & (t_side > _EPS) & (down_side >= cyl.top_down_m) & (down_side <= cyl.bottom_down_m)
+    t_s = np.where(side_ok, t_side, np.inf)
+    nn = (dn + t_side * rn) / cyl.radius_m
+    ne = (de + t_side * re) / cyl.radius_m
+    cos_side = nn * to_sun[0] + ne * to_sun[1]
+    if cyl.top_down_m - o[2] > 0:  # camera above the cap's plane: rays going down can reach it
         t_cap = (cyl.top_down_m - o[2]) / rd
         pn = dn + t_cap * rn
         pe = de + t_cap * re
         cap_ok = (rd > 1e-9) & (t_cap > _EPS) & (pn * pn + pe * pe <= cyl.radius_m**2)
-    t_s = np.where(side_ok, t_side, np.inf)
-    t_c = np.where(cap_ok, t_cap, np.inf)
-    use_cap = t_c < t_s
-    t = np.minimum(t_s, t_c).astype(np.float32)
-    nn = (dn + t_side * rn) / cyl.radius_m
-    ne = (de + t_side * re) / cyl.radius_m
-    cos_side = nn * to_sun[0] + ne * to_sun[1]
-    cos_sun = np.where(use_cap, -to_sun[2], cos_side).astype(np.float32)
-    return t, cos_sun
+        t_c = np.where(cap_ok, t_cap, np.inf)
+        use_cap = t_c < t_s
+        t = np.minimum(t_s, t_c).astype(np.float32)
+        cos_sun = np.where(use_cap, -to_sun[2], cos_side).astype(np.float32)
+    else:  # t_cap <= 0 where rd > 0: no ray reaches the cap
+        t = t_s.astype(np.float32)
+        cos_sun = cos_side.astype(np.float32)
+    return t, _shade_levels(cos_sun, shading.ambient), None
 
 
-def _intersect_sphere(sph: Sphere, o: np.ndarray, rays, to_sun: np.ndarray):
+def _intersect_sphere(sph: Sphere, o: np.ndarray, rays, shading: _Shading):
     rn, re, rd = rays
+    to_sun = shading.to_sun
     c = np.asarray(sph.centre_ned_m, dtype=np.float32)
     d0, d1, d2 = o[0] - c[0], o[1] - c[1], o[2] - c[2]
     a = rn * rn + re * re + rd * rd
     b = 2.0 * (d0 * rn + d1 * re + d2 * rd)
     cc = d0 * d0 + d1 * d1 + d2 * d2 - sph.radius_m**2
     disc = b * b - 4.0 * a * cc
-    with np.errstate(invalid="ignore"):
-        t_hit = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
+    t_hit = (-b - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
     ok = (disc >= 0) & (t_hit > _EPS)
     t = np.where(ok, t_hit, np.inf).astype(np.float32)
     r = sph.radius_m
     cos_sun = (((d0 + t_hit * rn) * to_sun[0] + (d1 + t_hit * re) * to_sun[1] + (d2 + t_hit * rd) * to_sun[2]) / r).astype(np.float32)
-    return t, cos_sun
+    return t, _shade_levels(cos_sun, shading.ambient), None
