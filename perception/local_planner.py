@@ -275,7 +275,6 @@ class ObstacleGeometry:
                    (float(point[0]), float(point[1])), (float(right[face].min()), float(right[face].max())))
 
 
-
 #: How far behind an obstacle's nearest part (along the VIP's heading, metres) its face towards the VIP reaches:
 #: a person's body, a car's rear and the back of its roof; not the wall or car a detector's box also holds.
 FACE_DEPTH_M = 1.0
