@@ -652,11 +652,13 @@ class GuidedWalkOnVehicle:
 
 def _vip_from_drone(follower: Follower, pose: tuple[np.ndarray, float], t: float) -> tuple[float, float] | None:
     """The follower's estimate of the VIP at ``t``, (ahead, right) metres of the drone's heading (``pose``: its
-    local NED position and yaw); None without an estimate or a finite pose.  Relative to the drone, the
-    local planner can place it in the frame's own coordinates (a simulated street's, or PX4's local frame)."""
+    local NED position and yaw); None without an estimate, with one the follower counts as lost (no fix for
+    ``vip_lost_after_s``), or without a finite pose.  Relative to the drone, the local planner can place it in
+    the frame's own coordinates (a simulated street's, or PX4's local frame)."""
     est = follower.estimator.estimate(t)
     position, yaw = pose
-    if est is None or not (np.all(np.isfinite(position[:2])) and math.isfinite(yaw)):
+    if (est is None or est.age_s > follower.config.vip_lost_after_s
+            or not (np.all(np.isfinite(position[:2])) and math.isfinite(yaw))):
         return None
     rel = np.asarray(est.position_ned_m[:2], float) - np.asarray(position[:2], float)
     ahead = float(rel[0] * math.cos(yaw) + rel[1] * math.sin(yaw))

@@ -45,3 +45,18 @@ def test_no_finite_estimate_gives_no_kinematics(follower):
     kin = stream.kinematics(state, now_s=stream.clock.now())
     assert kin is not None and kin.time_s < stream.clock.now()  # stamped when the position arrived
     assert np.allclose(kin.position_ned_m, [1.0, 2.0, -5.0])
+
+
+def test_the_planners_vip_reference_is_the_estimate_relative_to_the_drone():
+    """Where the camera misses the VIP the local planner measures from the follower's estimate, handed over as
+    (ahead, right) of the drone's heading (mission.guide._vip_from_drone); none once the VIP counts as lost."""
+    from mission.guide import _vip_from_drone
+
+    follower = Follower(FollowerConfig())
+    follower.observe_vip(10.0, np.array([5.0, 2.0, 0.0]))
+    ahead, right = _vip_from_drone(follower, (np.array([-2.0, 2.0, -4.0]), 0.0), 10.0)  # drone 7 m south, facing north
+    assert ahead == pytest.approx(7.0, abs=1e-6) and right == pytest.approx(0.0, abs=1e-6)
+    ahead, right = _vip_from_drone(follower, (np.array([5.0, -5.0, -4.0]), math.pi / 2), 10.0)  # 7 m west, facing east
+    assert ahead == pytest.approx(7.0, abs=1e-6) and right == pytest.approx(0.0, abs=1e-6)
+    assert _vip_from_drone(follower, (np.array([5.0, -5.0, -4.0]), math.pi / 2), 10.0 + follower.config.vip_lost_after_s + 0.1) is None
+    assert _vip_from_drone(follower, (np.array([np.nan, 0.0, -4.0]), 0.0), 10.0) is None
