@@ -192,10 +192,18 @@ def test_the_vip_prediction_carries_a_speed_change_on_for_a_while_and_never_back
 
 def test_a_ctrl_c_during_a_solve_reaches_the_programs_handler(mpc):
     """OSQP catches SIGINT for the length of a solve and stops with an error; the follower must
-    pass the signal on (the walk's handler holds and lands) and take its fallback plan, not raise."""
-    sent, handled, statuses = 30, [], []
+    pass the signal on (the walk's handler holds and lands) and take its fallback plan, not raise.
 
-    async def walk_loop() -> None:
+    Checked solve by solve: after each solve the event loop runs the handler, and one the solver
+    reports interrupted must have reached it.  Two Ctrl-Cs inside one solve reach the program as one
+    (OSQP's flag is set twice, one signal is passed on; one Ctrl-C is all the walk needs), so the
+    count of handled signals is not the count sent: on a loaded CI machine the solves are slower and
+    that happened.  Rounds go on until signals have landed inside solves (timing, not the code)."""
+    handled: list[int] = []
+    interrupted = 0
+
+    async def one_round(sent: int) -> None:
+        nonlocal interrupted
         asyncio.get_running_loop().add_signal_handler(signal.SIGINT, lambda: handled.append(1))
         done = threading.Event()
 
@@ -209,13 +217,23 @@ def test_a_ctrl_c_during_a_solve_reaches_the_programs_handler(mpc):
         try:
             while not done.is_set():
                 mpc.reset()  # cold solves: the longest, so most signals land inside OSQP
-                statuses.append(mpc.solve(_input(0.0, [-6.0, 0.0, -7.0], [0.0, 0.0, 0.0], np.zeros(3), 0.0,
-                                                 [0.0, 0.0, 0.0], [1.2, 0.0, 0.0], 0.0)).message)
+                before = len(handled)
+                message = mpc.solve(_input(0.0, [-6.0, 0.0, -7.0], [0.0, 0.0, 0.0], np.zeros(3), 0.0,
+                                           [0.0, 0.0, 0.0], [1.2, 0.0, 0.0], 0.0)).message
+                await asyncio.sleep(0.005)  # the loop reads the signal's wake-up and runs the handler
+                if "interrupted" in message:
+                    interrupted += 1
+                    assert len(handled) > before, f"an interrupted solve did not pass the signal on: {message}"
         finally:  # every signal sent and handled before the handler goes (else one ends pytest)
             done.wait(5.0)
             await asyncio.sleep(0.05)  # the handler runs from the event loop
             asyncio.get_running_loop().remove_signal_handler(signal.SIGINT)
 
-    asyncio.run(walk_loop())
-    assert len(handled) == sent
-    assert any("interrupted" in m for m in statuses), "no signal landed inside a solve: the test did not test"
+    sent = 0
+    for _ in range(5):
+        asyncio.run(one_round(30))
+        sent += 30
+        if interrupted >= 3:
+            break
+    assert interrupted >= 3, "hardly a signal landed inside a solve: the test did not test"
+    assert interrupted <= len(handled) <= sent
