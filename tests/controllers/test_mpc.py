@@ -208,8 +208,9 @@ def test_a_ctrl_c_during_a_solve_reaches_the_programs_handler(mpc):
         done = threading.Event()
 
         def ctrl_c() -> None:
+            pause = np.random.default_rng(len(handled))  # jittered: never in step with the solve loop
             for _ in range(sent):
-                time.sleep(0.013)
+                time.sleep(float(pause.uniform(0.005, 0.02)))
                 os.kill(os.getpid(), signal.SIGINT)
             done.set()
 
@@ -217,12 +218,14 @@ def test_a_ctrl_c_during_a_solve_reaches_the_programs_handler(mpc):
         try:
             while not done.is_set():
                 mpc.reset()  # cold solves: the longest, so most signals land inside OSQP
+                await asyncio.sleep(0)  # signals that came between solves reach the handler first
+                await asyncio.sleep(0)
                 before = len(handled)
                 message = mpc.solve(_input(0.0, [-6.0, 0.0, -7.0], [0.0, 0.0, 0.0], np.zeros(3), 0.0,
                                            [0.0, 0.0, 0.0], [1.2, 0.0, 0.0], 0.0)).message
-                await asyncio.sleep(0.005)  # the loop reads the signal's wake-up and runs the handler
                 if "interrupted" in message:
                     interrupted += 1
+                    await asyncio.sleep(0.005)  # the loop reads the signal's wake-up and runs the handler
                     assert len(handled) > before, f"an interrupted solve did not pass the signal on: {message}"
         finally:  # every signal sent and handled before the handler goes (else one ends pytest)
             done.wait(5.0)
@@ -230,7 +233,7 @@ def test_a_ctrl_c_during_a_solve_reaches_the_programs_handler(mpc):
             asyncio.get_running_loop().remove_signal_handler(signal.SIGINT)
 
     sent = 0
-    for _ in range(5):
+    for _ in range(10):
         asyncio.run(one_round(30))
         sent += 30
         if interrupted >= 3:
