@@ -684,6 +684,13 @@ def _first_with_room(order: list[int], free: FreeSpace, required_m: float, reaso
     return None
 
 
+def _passed_obstacle(within: list[tuple[ObstacleAssessment, float]],
+                     passing: PassingSide) -> tuple[ObstacleAssessment, float] | None:
+    """The obstacle in the VIP's lane that ``passing`` goes round (with its depth), or None: the way round is
+    kept by the obstacle's ground point (:func:`passing_side`), so that is what finds it again."""
+    return next(((a, d) for a, d in within if a.in_lane and a.ground_ne_m == passing.ground_ne_m), None)
+
+
 def _way_round_on_walkable_ground(passing: PassingSide | None, within: list[tuple[ObstacleAssessment, float]],
                                   road_mask: np.ndarray | None, hidden: list[tuple[float, float, float, float]],
                                   band_px: int, fx: float, required_m: float) -> tuple[PassingSide | None, str | None]:
@@ -699,7 +706,7 @@ def _way_round_on_walkable_ground(passing: PassingSide | None, within: list[tupl
     """
     if passing is None or road_mask is None:
         return passing, None
-    target = next(((a, d) for a, d in within if a.in_lane and a.ground_ne_m == passing.ground_ne_m), None)
+    target = _passed_obstacle(within, passing)
     if target is None or not math.isfinite(target[1]) or target[1] <= 0.0:
         return passing, None
     (x1, _, x2, feet_px), need_px = target[0].detection.box, required_m * fx / target[1]
@@ -729,10 +736,10 @@ def _gap_on_passing_side(free: FreeSpace, bounds: tuple[float, float], within: l
     right" round a person standing on the right."""
     if passing is None or not passing.side:
         return None
-    boxes = [a.detection.box for a, _ in within if a.in_lane and a.ground_ne_m == passing.ground_ne_m]
-    if not boxes:
+    target = _passed_obstacle(within, passing)
+    if target is None:
         return None
-    x1, _, x2, _ = boxes[0]
+    x1, _, x2, _ = target[0].detection.box
     p0, p1 = bounds
     best: tuple[float, float] | None = None
     best_m = required_m
