@@ -117,12 +117,16 @@ class VipEstimatorConfig:
     speed_change_max_noise_m: float = 0.3
     # and fixes a second apart give a change a second old, which only adds jerk
     speed_change_max_fix_interval_s: float = 0.5
-    # A side step is not a turn: a VIP who stood within side_step_window_s and now moves more than
-    # side_step_min_angle_deg off their heading, slower than side_step_max_speed_m_s, keeps their heading.
+    # A side step is not a turn: a VIP who stood or slowed below side_step_max_speed_m_s within
+    # side_step_window_s and now moves more than side_step_min_angle_deg off their heading, slower than that,
+    # keeps their heading.
     # Followed, the guided walk's "Go left" steps (0.4 m at up to 0.4 m/s) swung "behind" 80 deg round to
-    # the VIP's side, and the planner, which takes the drone's heading for the VIP's, sent them into a car.
-    side_step_window_s: float = 1.5  # stood this recently: a move off the heading may be a side step (0: off)
-    side_step_min_angle_deg: float = 60.0  # further off the heading than this is sideways
+    # the VIP's side, and the planner, which then took the drone's heading for the VIP's, sent them into a car.
+    # "Stop! ... Go right." while walking: slowing down and stepping right moves the velocity through 30-60 deg
+    # off the heading below walking pace; followed, the heading swung 0.8 rad in a second while the VIP stood
+    # (crowded walk, seed 4), the drone flew round to "behind" it and the VIP walked on past its frame
+    side_step_window_s: float = 1.5  # stood or slowed this recently: a move off the heading may be a side step (0: off)
+    side_step_min_angle_deg: float = 30.0  # further off the heading than this is sideways
     side_step_max_speed_m_s: float = 0.7  # and slower than this: a step, not a walk off that way
 
 
@@ -136,6 +140,7 @@ class VipEstimate:
     age_s: float  # time since the last accepted fix
     turn_rate_rad_s: float = 0.0  # the heading filter's rate (decays to 0 while the VIP stands)
     speed_change_m_s2: float = 0.0  # the rate at which the speed estimate changes (< 0: slowing)
+    heading_known: bool = True  # False: no walk seen yet, heading_rad is the velocity's direction (or north)
 
     @property
     def speed_m_s(self) -> float:
@@ -171,6 +176,7 @@ class VipEstimator:
         self._last_posterior: tuple[float, np.ndarray] | None = None
         self._fix_turn_rate = 0.0  # between the last two fixes' velocities (clean sparse fixes' lead)
         self._standing_s = -math.inf  # when the heading filter last saw the VIP standing (side steps)
+        self._slowed_s: float | None = None  # when the VIP last fell below side_step_max_speed_m_s; None: faster now
 
     @property
     def has_fix(self) -> bool:
@@ -404,11 +410,16 @@ class VipEstimator:
         if dt <= 0.0:
             return
         direction = math.atan2(v[1], v[0])
+        slow = speed < cfg.side_step_max_speed_m_s
+        if not slow:
+            self._slowed_s = None
+        elif self._slowed_s is None:
+            self._slowed_s = t_s
         if not walking:
             self._standing_s = t_s
-        elif (t_s - self._standing_s <= cfg.side_step_window_s and speed < cfg.side_step_max_speed_m_s
-              and abs(wrap_pi(direction - self._heading)) > math.radians(cfg.side_step_min_angle_deg)):
-            walking = False  # a side step from standing: the body keeps facing the way it did
+        elif (slow and abs(wrap_pi(direction - self._heading)) > math.radians(cfg.side_step_min_angle_deg)
+              and min(t_s - self._standing_s, t_s - (self._slowed_s if self._slowed_s is not None else t_s)) <= cfg.side_step_window_s):
+            walking = False  # a side step while slowing or from standing: the body keeps facing the way it did
         if self.clean_sparse_fixes and walking and self._last_fix_s is not None:
             # the rate was measured at the last fix (_update_fix_turn_rate); 0 after a re-acquisition
             lead_s = min(t_s - self._last_fix_s + cfg.sparse_turn_lead_s, cfg.sparse_turn_lead_max_s)
@@ -511,10 +522,11 @@ class VipEstimator:
         vel = self._x[3:6].copy()
         pos_var = float(np.trace(self._p[0:2, 0:2])) / 2 + (self.config.accel_noise_m_s2 * dt**1.5) ** 2 / 3
         heading, turn_rate = self._reported_heading_and_rate()
+        known = heading is not None
         if heading is None:
             heading = math.atan2(vel[1], vel[0]) if np.linalg.norm(vel[:2]) > 1e-6 else 0.0
         return VipEstimate(t_s, pos, vel, float(heading), math.sqrt(max(pos_var, 0.0)), t_s - (self._last_fix_s or t_s),
-                           turn_rate, self.speed_change_m_s2)
+                           turn_rate, self.speed_change_m_s2, known)
 
     def advance_heading(self, t_s: float) -> None:
         """Let the heading filter run on between fixes (called by the follower)."""

@@ -72,6 +72,7 @@ from mission.ports import Clock, FrameSource, GroundTruth, RouteListener, WallCl
 from mission.routing import Route, RoutePlanner
 from mission.safe_exit import leave_holding
 from mission.walk_replan import ReplanResult, replan_round_closure
+from perception.types import VipFromDrone
 
 if TYPE_CHECKING:
     from perception.pipeline import PerceptionPipeline, PipelineResult
@@ -426,13 +427,13 @@ class GuidedWalkOnVehicle:
         self._finish(manager, clock.now() - t_start)
 
     # --- the camera --------------------------------------------------------------------------------
-    def _perceive(self, t: float, pose: tuple[np.ndarray, float], vip_from_drone: tuple[float, float] | None = None) -> PipelineResult | None:
+    def _perceive(self, t: float, pose: tuple[np.ndarray, float], vip_from_drone: VipFromDrone | None = None) -> PipelineResult | None:
         """One frame through the local planner (a worker thread); None: the camera had no frame.
 
         A simulated frame carries its own pose; a real camera's image (an ndarray) is placed at the
         vehicle's pose when the frame was asked for (``pose``: NED position, yaw) and stamped ``t``.
-        ``vip_from_drone``: the follower's estimate of where the VIP stands then, (ahead, right) of the
-        drone's heading: the planner's reference in a frame where the camera misses them.
+        ``vip_from_drone``: the follower's estimate of where the VIP stands and walks then, relative to the
+        drone: the planner's reference in a frame where the camera misses them, and its "ahead".
         """
         assert self.frames is not None and self.pipeline is not None
         started = time.perf_counter()
@@ -444,8 +445,8 @@ class GuidedWalkOnVehicle:
             position, yaw = pose
             if not (np.all(np.isfinite(position)) and math.isfinite(yaw)):
                 return None  # no estimate to place the frame at: skip it, the walk guides by GPS meanwhile
-            return self.pipeline.process(image, drone_position_ned_m=position, drone_yaw_rad=yaw, time_s=t, vip_from_drone_m=vip_from_drone)
-        return self.pipeline.process(image, vip_from_drone_m=vip_from_drone)
+            return self.pipeline.process(image, drone_position_ned_m=position, drone_yaw_rad=yaw, time_s=t, vip_from_drone=vip_from_drone)
+        return self.pipeline.process(image, vip_from_drone=vip_from_drone)
 
     def _perceived(self, task: asyncio.Task):
         """The finished frame's decision (None if it failed: the walk goes on by GPS, and says so once)."""
@@ -650,11 +651,12 @@ class GuidedWalkOnVehicle:
 
 
 
-def _vip_from_drone(follower: Follower, pose: tuple[np.ndarray, float], t: float) -> tuple[float, float] | None:
-    """The follower's estimate of the VIP at ``t``, (ahead, right) metres of the drone's heading (``pose``: its
-    local NED position and yaw); None without an estimate, with one the follower counts as lost (no fix for
-    ``vip_lost_after_s``), or without a finite pose.  Relative to the drone, the local planner can place it in
-    the frame's own coordinates (a simulated street's, or PX4's local frame)."""
+def _vip_from_drone(follower: Follower, pose: tuple[np.ndarray, float], t: float) -> VipFromDrone | None:
+    """The follower's estimate of the VIP at ``t`` relative to the drone (``pose``: its local NED position and
+    yaw): (ahead, right) metres of its heading and the VIP's heading less its yaw (:class:`VipFromDrone`; no
+    heading before the VIP was seen walking).  None without an estimate, with one the follower counts as lost
+    (no fix for ``vip_lost_after_s``), or without a finite pose.  Relative to the drone, the local planner can
+    place it in the frame's own coordinates (a simulated street's, or PX4's local frame)."""
     est = follower.estimator.estimate(t)
     position, yaw = pose
     if (est is None or est.age_s > follower.config.vip_lost_after_s
@@ -663,4 +665,6 @@ def _vip_from_drone(follower: Follower, pose: tuple[np.ndarray, float], t: float
     rel = np.asarray(est.position_ned_m[:2], float) - np.asarray(position[:2], float)
     ahead = float(rel[0] * math.cos(yaw) + rel[1] * math.sin(yaw))
     right = float(-rel[0] * math.sin(yaw) + rel[1] * math.cos(yaw))
-    return (ahead, right) if math.isfinite(ahead) and math.isfinite(right) else None
+    heading = math.remainder(est.heading_rad - yaw, math.tau) if est.heading_known else None
+    found = VipFromDrone(ahead, right, heading)
+    return found if found.finite() else None

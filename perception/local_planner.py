@@ -198,13 +198,14 @@ def partition_mean_depth(depth_m: np.ndarray, bounds: list[tuple[float, float]],
 # --- obstacle distances --------------------------------------------------------------
 @dataclass
 class VipReference:
-    """Where the VIP stands: ground point (NED), its depth in the image, and pixel."""
+    """Where the VIP stands: ground point (NED), its depth in the image, and pixel; and which way they face."""
 
     ground_ned_m: np.ndarray
     depth_m: float
     pixel: tuple[float, float]
     visible: bool
     measured_from: str = "the VIP's box"  # what the reference is: the box, their estimated position, the image's bottom centre
+    heading_rad: float = 0.0  # the VIP's frame's forward (rad from north): their walking heading, else the drone's
 
 
 def vip_reference(obs: Observation) -> VipReference:
@@ -218,6 +219,7 @@ def vip_reference(obs: Observation) -> VipReference:
     """
     cam = obs.camera
     visible = obs.vip is not None
+    heading = obs.drone_yaw_rad if obs.vip_heading_rad is None else obs.vip_heading_rad
     if obs.vip is not None:
         u, v = 0.5 * (obs.vip.box[0] + obs.vip.box[2]), min(obs.vip.box[3], cam.height_px - 1.0)
         source = "the VIP's box"
@@ -231,14 +233,14 @@ def vip_reference(obs: Observation) -> VipReference:
     hit = ground_point(cam, u, v, obs.drone_position_ned_m, obs.drone_yaw_rad)
     if hit is None:  # camera at or above the horizon at that pixel: fall back to below the drone
         origin = cam.camera_position_ned(obs.drone_position_ned_m, obs.drone_yaw_rad)
-        return VipReference(np.array([origin[0], origin[1], 0.0]), float("nan"), (u, v), visible, "the point below the drone")
+        return VipReference(np.array([origin[0], origin[1], 0.0]), float("nan"), (u, v), visible, "the point below the drone", heading)
     point, depth = hit
-    return VipReference(point, depth, (u, v), visible, source)
+    return VipReference(point, depth, (u, v), visible, source, heading)
 
 
 @dataclass(frozen=True)
 class ObstacleGeometry:
-    """Where an obstacle's nearest part is, in the VIP's frame (the drone's heading forward, its right right).
+    """Where an obstacle's nearest part is, in the VIP's frame (their heading forward, their right right).
 
     ``distance_m``: horizontal, from the VIP's feet; ``ahead_m`` and ``lateral_m``: that offset along the
     heading and to its right; ``depth_m``: along the camera's ray; ``ground_ne_m``: its (north, east),
@@ -256,18 +258,18 @@ class ObstacleGeometry:
     lateral_extent_m: tuple[float, float] | None = None
 
     @staticmethod
-    def vip_frame(points_ne_m: np.ndarray, vip: VipReference, yaw_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    def vip_frame(points_ne_m: np.ndarray, vip: VipReference) -> tuple[np.ndarray, np.ndarray]:
         """The one definition of the VIP's frame: (ahead, right) of each (north, east) point from the VIP's
-        feet, the drone's heading ``yaw_rad`` forward."""
+        feet, their heading (:attr:`VipReference.heading_rad`) forward."""
         rel = np.atleast_2d(np.asarray(points_ne_m, dtype=float))[:, :2] - vip.ground_ned_m[:2]
-        forward = np.array([math.cos(yaw_rad), math.sin(yaw_rad)])
-        right = np.array([-math.sin(yaw_rad), math.cos(yaw_rad)])
+        forward = np.array([math.cos(vip.heading_rad), math.sin(vip.heading_rad)])
+        right = np.array([-math.sin(vip.heading_rad), math.cos(vip.heading_rad)])
         return rel @ forward, rel @ right
 
     @classmethod
-    def of_points(cls, points_ne_m: np.ndarray, depth_m: np.ndarray, vip: VipReference, yaw_rad: float) -> ObstacleGeometry:
+    def of_points(cls, points_ne_m: np.ndarray, depth_m: np.ndarray, vip: VipReference) -> ObstacleGeometry:
         """The obstacle's nearest point to the VIP, with the lateral extent of its face (see the class)."""
-        ahead, right = cls.vip_frame(points_ne_m, vip, yaw_rad)
+        ahead, right = cls.vip_frame(points_ne_m, vip)
         i = int(np.argmin(np.hypot(ahead, right)))
         face = ahead <= ahead[i] + FACE_DEPTH_M
         point = np.atleast_2d(np.asarray(points_ne_m, dtype=float))[i]
@@ -311,16 +313,16 @@ def obstacle_geometry(obs: Observation, det: Detection, vip: VipReference, min_h
             points = origin + depth[:, None] * pixel_rays_world(cam, uu + 0.5, vv + 0.5, obs.drone_yaw_rad)
             raised = -points[:, 2] > min_height_m
             if raised.any():
-                return ObstacleGeometry.of_points(points[raised], depth[raised], vip, obs.drone_yaw_rad)
+                return ObstacleGeometry.of_points(points[raised], depth[raised], vip)
     # the box's bottom edge on the ground: its middle is the nearest part, its corners the extent
     hits = [ground_point(cam, u, float(y2), obs.drone_position_ned_m, obs.drone_yaw_rad) for u in (0.5 * (x1 + x2), x1, x2)]
     if hits[0] is None:
         return _NOWHERE
     foot, foot_depth_m = hits[0]
-    g = ObstacleGeometry.of_points(foot, np.array([foot_depth_m]), vip, obs.drone_yaw_rad)
+    g = ObstacleGeometry.of_points(foot, np.array([foot_depth_m]), vip)
     if hits[1] is None or hits[2] is None:
         return g
-    _ahead, right = ObstacleGeometry.vip_frame(np.array([hits[1][0][:2], hits[2][0][:2]]), vip, obs.drone_yaw_rad)
+    _ahead, right = ObstacleGeometry.vip_frame(np.array([hits[1][0][:2], hits[2][0][:2]]), vip)
     return replace(g, lateral_extent_m=(float(right.min()), float(right.max())))
 
 

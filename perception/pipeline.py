@@ -37,7 +37,7 @@ from perception.depth.calibration import DepthCalibration, fit_depth_calibration
 from perception.depth.ground_plane import GroundPlaneDepth
 from perception.detectors.vest import HazardVestDetector
 from perception.local_planner import LocalPlanner, PlannerConfig
-from perception.types import Detection, LocalDecision, Observation, SimulatedFrame
+from perception.types import Detection, LocalDecision, Observation, SimulatedFrame, VipFromDrone
 from perception.vip import vip_body_from_vest
 
 log = logging.getLogger(__name__)
@@ -161,14 +161,14 @@ class PerceptionPipeline:
 
     # --- one frame --------------------------------------------------------------------
     def process(self, frame, drone_position_ned_m: np.ndarray | None = None, drone_yaw_rad: float | None = None,
-                time_s: float | None = None, vip_from_drone_m: tuple[float, float] | None = None) -> PipelineResult:
+                time_s: float | None = None, vip_from_drone: VipFromDrone | None = None) -> PipelineResult:
         """Run every stage on ``frame`` (a BGR image or a :class:`SimulatedFrame`).
 
         For a plain image the pose defaults to the camera at 3.5 m over the
-        origin looking north and time to frame_index / frame_rate.  ``vip_from_drone_m``: where the walk
-        thinks the VIP stands, (ahead, right) metres of the drone's heading, the reference if the camera
-        misses them (:attr:`Observation.vip_estimate_ne_m`).  Relative to the drone, so it holds in whatever
-        frame the frame is placed: a simulated street's own, or PX4's local frame for a real camera.
+        origin looking north and time to frame_index / frame_rate.  ``vip_from_drone``: where the walk
+        thinks the VIP stands and walks, relative to the drone (:class:`VipFromDrone`): the reference if
+        the camera misses them (:attr:`Observation.vip_estimate_ne_m`) and the VIP's frame's forward
+        (:attr:`Observation.vip_heading_rad`).
         """
         from_sim = isinstance(frame, SimulatedFrame)
         image = frame.image_bgr if from_sim else frame
@@ -214,13 +214,15 @@ class PerceptionPipeline:
         road_mask = self._road_mask(frame if from_sim else None, image, vip)
         timings["segment"] = time.perf_counter() - t0
 
-        estimate = None
-        if vip_from_drone_m is not None and all(math.isfinite(float(c)) for c in vip_from_drone_m[:2]):
-            ahead, right = float(vip_from_drone_m[0]), float(vip_from_drone_m[1])
+        estimate, heading = None, None
+        if vip_from_drone is not None and vip_from_drone.finite():
+            ahead, right = vip_from_drone.ahead_m, vip_from_drone.right_m
             estimate = (float(position[0]) + ahead * math.cos(yaw) - right * math.sin(yaw),
                         float(position[1]) + ahead * math.sin(yaw) + right * math.cos(yaw))
+            if vip_from_drone.heading_rad is not None:
+                heading = math.remainder(float(yaw) + vip_from_drone.heading_rad, math.tau)
         obs = Observation(image, cam, vip, obstacles, road_mask, depth, np.asarray(position, dtype=float), float(yaw), float(t),
-                          self.frame_index, estimate)
+                          self.frame_index, estimate, heading)
         t0 = time.perf_counter()
         decision = self.planner.step(obs)
         timings["planner"] = time.perf_counter() - t0

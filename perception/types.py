@@ -12,6 +12,7 @@ frame's own pixel grid (x2, y2 exclusive edges).
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -65,6 +66,26 @@ class Detection:
         }
 
 
+@dataclass(frozen=True)
+class VipFromDrone:
+    """Where the walk's estimate puts the VIP, relative to the drone: (ahead, right) metres of its heading, and
+    the VIP's walking heading less the drone's (rad, None where no walk was seen yet).
+
+    Relative, so it holds in whatever frame a camera frame is placed (a simulated street's own, PX4's local
+    frame).  The heading is the planner's "ahead": the drone's yaw points at the VIP, not along their walk,
+    and lags it by up to 50 degrees round a corner; measured along it, a person 0.45 m left of the VIP's
+    path read 1.2 m left, outside their lane, until the VIP walked into them (crowded walk, seed 4).
+    """
+
+    ahead_m: float
+    right_m: float
+    heading_rad: float | None = None
+
+    def finite(self) -> bool:
+        return math.isfinite(self.ahead_m) and math.isfinite(self.right_m) and (
+            self.heading_rad is None or math.isfinite(self.heading_rad))
+
+
 @dataclass
 class Observation:
     """Everything the local planner sees in one frame.
@@ -88,6 +109,9 @@ class Observation:
     # where the walk's VIP estimate (the phone's fixes fused with the camera's track) puts the VIP's feet,
     # (north, east) in the same local frame: the planner's reference in a frame where the camera misses them
     vip_estimate_ne_m: tuple[float, float] | None = None
+    # the VIP's walking heading (rad from north) in the same frame, from the walk's estimate: the VIP's frame
+    # forward (ahead of them, their lane); None: the drone's heading stands in
+    vip_heading_rad: float | None = None
 
     @property
     def height_above_ground_m(self) -> float:

@@ -483,3 +483,27 @@ def test_a_side_step_from_standing_is_not_a_turn():
     assert abs(heading_after(config, walk_off_s=4.0) + math.pi / 2) < math.radians(20.0)
     # read as a turn (the rule off), the steps swing the heading round to the VIP's side
     assert abs(heading_after(VipEstimatorConfig(side_step_window_s=0.0))) > math.radians(60.0)
+
+
+def test_stop_and_side_steps_while_walking_are_not_a_turn():
+    """"Stop! Person 2 m ahead. Go right." to a walking VIP, three times in 0.8 s: slowing down and stepping
+    right moves them through 30-60 deg off their heading below walking pace.  The rule for standing alone
+    swung the heading 88 deg (the crowded walk's drone flew round to the VIP's side and its planner's lane
+    went with it); counted from when they slowed, it stays within 25 deg."""
+    from controllers.vip_estimator import VipEstimator, VipEstimatorConfig
+    from sitl.route_walker import RouteWalker
+
+    def heading_after(config: VipEstimatorConfig) -> float:
+        walker = RouteWalker(np.array([[0.0, 0.0], [200.0, 0.0]]), speed_m_s=1.2, footpath_m=(-2.0, 2.0))
+        est = VipEstimator(config)
+        for i in range(200):  # 10 s north, then stopped, told "Go right." at 10, 10.4 and 10.8 s
+            if i == 100:
+                walker.stop_for(1e9)
+            if i in (100, 104, 108):
+                walker.side_step(walker.side_step_target_m + 0.4)
+            walker.step(0.1)
+            est.add_fix(0.1 * (i + 1), np.append(walker.state().position_ned_m[:2], 0.0))
+        return est.estimate(20.0).heading_rad
+
+    assert abs(heading_after(VipEstimatorConfig())) < math.radians(25.0)
+    assert abs(heading_after(VipEstimatorConfig(side_step_window_s=0.0))) > math.radians(60.0)

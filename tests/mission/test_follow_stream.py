@@ -54,9 +54,25 @@ def test_the_planners_vip_reference_is_the_estimate_relative_to_the_drone():
 
     follower = Follower(FollowerConfig())
     follower.observe_vip(10.0, np.array([5.0, 2.0, 0.0]))
-    ahead, right = _vip_from_drone(follower, (np.array([-2.0, 2.0, -4.0]), 0.0), 10.0)  # drone 7 m south, facing north
-    assert ahead == pytest.approx(7.0, abs=1e-6) and right == pytest.approx(0.0, abs=1e-6)
-    ahead, right = _vip_from_drone(follower, (np.array([5.0, -5.0, -4.0]), math.pi / 2), 10.0)  # 7 m west, facing east
-    assert ahead == pytest.approx(7.0, abs=1e-6) and right == pytest.approx(0.0, abs=1e-6)
+    found = _vip_from_drone(follower, (np.array([-2.0, 2.0, -4.0]), 0.0), 10.0)  # drone 7 m south, facing north
+    assert found.ahead_m == pytest.approx(7.0, abs=1e-6) and found.right_m == pytest.approx(0.0, abs=1e-6)
+    assert found.heading_rad is None  # one fix: no walk seen, no heading
+    found = _vip_from_drone(follower, (np.array([5.0, -5.0, -4.0]), math.pi / 2), 10.0)  # 7 m west, facing east
+    assert found.ahead_m == pytest.approx(7.0, abs=1e-6) and found.right_m == pytest.approx(0.0, abs=1e-6)
     assert _vip_from_drone(follower, (np.array([5.0, -5.0, -4.0]), math.pi / 2), 10.0 + follower.config.vip_lost_after_s + 0.1) is None
     assert _vip_from_drone(follower, (np.array([np.nan, 0.0, -4.0]), 0.0), 10.0) is None
+
+
+def test_the_planner_gets_the_vips_walking_heading_relative_to_the_drone():
+    """The local planner's "ahead" is the VIP's walking heading, handed over less the drone's yaw: a VIP
+    walking north-east seen by a drone facing north is 45 degrees right of it."""
+    from mission.guide import _vip_from_drone
+
+    follower = Follower(FollowerConfig())
+    for i in range(60):  # 6 s walking north-east at 1 m/s
+        t = 0.1 * i
+        follower.observe_vip(t, np.array([t / math.sqrt(2.0), t / math.sqrt(2.0), 0.0]))
+    found = _vip_from_drone(follower, (np.array([-5.0, 0.0, -4.0]), 0.0), 5.9)
+    assert found.heading_rad == pytest.approx(math.pi / 4, abs=math.radians(5.0))
+    found = _vip_from_drone(follower, (np.array([-5.0, 0.0, -4.0]), math.pi), 5.9)  # facing south: 135 degrees left
+    assert found.heading_rad == pytest.approx(-3 * math.pi / 4, abs=math.radians(5.0))
