@@ -51,7 +51,9 @@ def _walk(tmp_path, scenario: str, instance: int, **kwargs) -> dict:
 #: (seeds 0-5; 4, 1, 2, 5-7, 3, 1 before, same session) and random 2, 0, 2, 0.  With that, free space beside an
 #: obstacle on the walkable ground only (the closure is seen again: road-closure seed 0, 0 contacts, one re-route),
 #: the centre's gap on the passing side and no held heading round the far side: crowded 0, 2, 1, 2, 2, 2 and
-#: random 1, 0, 1, 0.
+#: random 1, 0, 1, 0.  The VIP's frame along their walk and no turn from a side step while slowing: crowded 1, 1, 0, 1,
+#: 0, 0, 0, 0, 1, 0, 0, 0 (seeds 0-11) and random 3, 1, 0, 0; the code before, the same hour: 2, 2, 0, 0, 0, 0, 0, 0,
+#: 1, 1, 0, 0 and 1, 0, 1, 0 (8 and 8: the spread between runs is larger than the change).
 ALLOWED_COLLISIONS = {"footpath": 0, "parked-cars": 0, "crowded": 6, "random": 6, "road-closure": 6}
 
 
