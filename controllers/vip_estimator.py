@@ -410,15 +410,14 @@ class VipEstimator:
         if dt <= 0.0:
             return
         direction = math.atan2(v[1], v[0])
-        slow = speed < cfg.side_step_max_speed_m_s
-        if not slow:
+        if speed >= cfg.side_step_max_speed_m_s:
             self._slowed_s = None
         elif self._slowed_s is None:
             self._slowed_s = t_s
         if not walking:
             self._standing_s = t_s
-        elif (slow and abs(wrap_pi(direction - self._heading)) > math.radians(cfg.side_step_min_angle_deg)
-              and min(t_s - self._standing_s, t_s - (self._slowed_s if self._slowed_s is not None else t_s)) <= cfg.side_step_window_s):
+        elif (self._slowed_s is not None and abs(wrap_pi(direction - self._heading)) > math.radians(cfg.side_step_min_angle_deg)
+              and t_s - max(self._standing_s, self._slowed_s) <= cfg.side_step_window_s):
             walking = False  # a side step while slowing or from standing: the body keeps facing the way it did
         if self.clean_sparse_fixes and walking and self._last_fix_s is not None:
             # the rate was measured at the last fix (_update_fix_turn_rate); 0 after a re-acquisition
