@@ -33,6 +33,10 @@ from sitl.px4_ports import Px4Ports
 log = logging.getLogger("sitl.px4_sitl")
 
 READY_LINE = "Ready for takeoff!"
+ARMED_LINE = "Armed by"  # commander: "Armed by external command" (or by RC)
+# PX4's health check when a sensor's stream stopped. Arming needs every sensor valid, so this line
+# after arming means PX4's own simulator (SIH) stopped feeding it, not anything a MAVLink client sent.
+SENSOR_LOST_LINE = "No valid data from"
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
@@ -101,6 +105,8 @@ class Px4Sitl:
         self._scratch: Path | None = None
         self._ready = threading.Event()
         self._reader: threading.Thread | None = None
+        self._armed_once = False
+        self.sensor_lost_in_flight: str | None = None  # PX4's first "No valid data from ..." after arming
 
     @property
     def instance(self) -> int:
@@ -177,5 +183,13 @@ class Px4Sitl:
             line = _ANSI.sub("", raw.rstrip("\n"))
             self.output.append(line)
             log.debug("px4[%d] %s", self.instance, line)
-            if READY_LINE in line:
-                self._ready.set()
+            self._note(line)
+
+    def _note(self, line: str) -> None:
+        """Follow the console: ready to arm, armed, and the first simulated sensor lost after arming."""
+        if READY_LINE in line:
+            self._ready.set()
+        if ARMED_LINE in line:
+            self._armed_once = True
+        elif self._armed_once and SENSOR_LOST_LINE in line and self.sensor_lost_in_flight is None:
+            self.sensor_lost_in_flight = line.strip()

@@ -10,6 +10,12 @@ the API port 14549). PX4 runs in lockstep at real time or slower (0.7x on this
 2-core machine), so flights are kept short.
 
 Where the build is absent the tests are skipped with a one-line reason.
+
+A test that fails after PX4 itself reported one of its simulated sensors dead in flight ("Preflight
+Fail: No valid data from Baro 0" after arming, then "Failsafe: blind land": SIH's lockstep ran ahead
+of PX4's sensor pipeline on a starved CI host, seen once in CI) flies once more on a fresh PX4,
+listed as RERUN in the summary: such a flight says nothing about our code, which cannot stop PX4's
+baro. Any other failure fails at once.
 """
 
 from __future__ import annotations
@@ -23,6 +29,14 @@ from sitl.ground_station import GroundStation
 from sitl.px4_sitl import Px4Sitl, default_build_dir
 
 _instances = itertools.cycle((4, 5, 6, 8))  # 7 and 9 are mock instances of other tests
+# What the last failed test's PX4 said when it lost a sensor in flight, set at the fixture's teardown
+# (tests run one at a time) and read by the rerun condition, which runs after the teardown.
+_sensor_lost_in_last_test: list[str] = []
+
+
+def _px4_faulted() -> bool:
+    """The rerun condition: a PX4 of the failed test lost a simulated sensor in flight."""
+    return bool(_sensor_lost_in_last_test)
 
 
 @pytest.hookimpl(wrapper=True, tryfirst=True)
@@ -30,6 +44,8 @@ def pytest_runtest_makereport(item, call):
     """Keep each phase's report on the test, so the fixture knows at teardown whether the test failed."""
     report = yield
     setattr(item, f"report_{report.when}", report)
+    if report.when == "setup":
+        _sensor_lost_in_last_test.clear()  # a verdict is about its own test only
     return report
 
 
@@ -58,6 +74,7 @@ def pytest_collection_modifyitems(config, items) -> None:
     for item in items:
         if str(item.fspath).startswith(here):
             item.add_marker(pytest.mark.px4)
+            item.add_marker(pytest.mark.flaky(reruns=1, condition=_px4_faulted))
 
 
 @pytest.fixture(scope="session")
@@ -87,6 +104,11 @@ def px4_factory(px4_build, request) -> Iterator:
     for px4, station in started:
         if failed:
             _explain_failure(px4, station)
+            lost = px4.sensor_lost_in_flight
+            if lost is not None:
+                _sensor_lost_in_last_test.append(lost)
+                print(f"PX4 instance {px4.instance} lost a simulated sensor in flight ({lost!r}): "
+                      "not a verdict on our code; the test flies once more on a fresh PX4")
         if station is not None:
             station.close()
         px4.stop()
