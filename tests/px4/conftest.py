@@ -50,8 +50,10 @@ def pytest_runtest_makereport(item, call):
 
 
 def real_time_factor(station: GroundStation) -> float | None:
-    """PX4's boot clock against our wall clock over what the ground station heard (lockstep: <= 1)."""
-    times = station.messages("SYSTEM_TIME")
+    """PX4's boot clock against our wall clock over what the ground station heard (lockstep: <= 1).
+
+    PX4's GCS link streams no SYSTEM_TIME; SCALED_PRESSURE (1 Hz there) carries the boot clock too."""
+    times = station.messages("SYSTEM_TIME") or station.messages("SCALED_PRESSURE")
     if len(times) < 2 or times[-1].monotonic_s - times[0].monotonic_s < 2.0:
         return None
     boot_s = (float(times[-1].fields["time_boot_ms"]) - float(times[0].fields["time_boot_ms"])) / 1000.0
