@@ -585,15 +585,20 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
     passing = passing_side(within, config.vip.required_width_m / 2.0, kept_side)
     passing, moved = _way_round_on_walkable_ground(passing, within, obs.road_mask, hidden, band_px, cam.fx,
                                                    config.vip.required_width_m)
+    flank = flanking_side(within, config.vip.required_width_m / 2.0, config.behind_tolerance_m)
+    if flank:
+        reasons.append(f"a danger just beside the VIP's lane on the {'left' if flank < 0 else 'right'}: not towards it")
     side = passing.side if passing is not None else 0
     if moved:
         reasons.append(moved)
+    elif side and side == flank:
+        # the step past the near edge would be a step into the danger beside the lane: round the far side
+        passing, side = PassingSide(-flank, passing.ground_ne_m), -flank  # type: ignore[union-attr]
+        reasons.append(f"the way round the obstacle in the VIP's lane is on the {'left' if side < 0 else 'right'}: "
+                       "its near side is the danger beside the lane")
     elif side:
         reasons.append(f"the nearest obstacle in the VIP's lane stands {'right' if side < 0 else 'left'} of their line: "
                        f"the way round is on the {'left' if side < 0 else 'right'}")
-    flank = flanking_side(within, config.vip.required_width_m / 2.0)
-    if flank:
-        reasons.append(f"a danger just beside the VIP's lane on the {'left' if flank < 0 else 'right'}: not towards it")
     heading: Heading | None = None
     chosen = _first_with_room(_ranked(h_mean, free, side, flank), free, config.vip.required_width_m, reasons)
     if chosen is None and walkable is not None and not any(a.detection.kind in CLOSURE_KINDS for a, _ in within):
@@ -643,20 +648,24 @@ def obstacle_avoidance(obs: Observation, config: PlannerConfig = PlannerConfig()
     )
 
 
-def flanking_side(within: list[tuple[ObstacleAssessment, float]], lane_half_m: float) -> int:
+def flanking_side(within: list[tuple[ObstacleAssessment, float]], lane_half_m: float, level_m: float = 0.0) -> int:
     """Where the nearest danger just beside the VIP's lane stands (-1 left, +1 right, 0 none): its nearest part
-    ahead of the VIP, outside the lane but within another half lane of it (``lane_half_m`` to twice that).
+    ahead of the VIP, outside the lane but within another half lane of it (``lane_half_m`` to twice that), or
+    level with the VIP (up to ``level_m`` behind their heels, the planner's ``behind_tolerance_m``) anywhere
+    within twice ``lane_half_m`` of their line: nothing there is in their lane ahead, but a step that way walks
+    into it ("Go right" with a person at the VIP's right shoulder did, in the crowd walk).
 
     Not in their way, so Algorithm 1 may send the VIP towards it: the verge beyond a person standing 0.5 m
     right of a VIP at the footpath's edge is open and deep, and "Stop! Person 1.3 m ahead. Go right."
     stepped the crowd walk's VIP into them.  The partitions on its side come last (:func:`_ranked`); the
     others keep their order, so a VIP who has room straight on is not told to step away.
     """
-    beside = [a for a, _ in within if a.level is Level.DANGER and not a.in_lane and a.ahead_m >= 0.0
-              and a.lateral_m is not None and lane_half_m < abs(a.lateral_m) <= 2.0 * lane_half_m]
+    beside = [a for a, _ in within if a.level is Level.DANGER and not a.in_lane and a.lateral_m is not None
+              and abs(a.lateral_m) <= 2.0 * lane_half_m
+              and ((a.ahead_m >= 0.0 and abs(a.lateral_m) > lane_half_m) or -level_m <= a.ahead_m < 0.0)]
     if not beside:
         return 0
-    nearest = min(beside, key=lambda a: a.ahead_m)
+    nearest = min(beside, key=lambda a: abs(a.ahead_m))
     return 1 if float(nearest.lateral_m) > 0.0 else -1  # type: ignore[arg-type]
 
 

@@ -53,7 +53,10 @@ def _walk(tmp_path, scenario: str, instance: int, **kwargs) -> dict:
 #: the centre's gap on the passing side and no held heading round the far side: crowded 0, 2, 1, 2, 2, 2 and
 #: random 1, 0, 1, 0.  The VIP's frame along their walk and no turn from a side step while slowing: crowded 1, 1, 0, 1,
 #: 0, 0, 0, 0, 1, 0, 0, 0 (seeds 0-11) and random 3, 1, 0, 0; the code before, the same hour: 2, 2, 0, 0, 0, 0, 0, 0,
-#: 1, 1, 0, 0 and 1, 0, 1, 0 (8 and 8: the spread between runs is larger than the change).
+#: 1, 1, 0, 0 and 1, 0, 1, 0 (8 and 8: the spread between runs is larger than the change).  The same code swept twice an
+#: hour apart (bench/scenario_sweep.py, crowded seeds 0-11): 6 and 18.  No way round past the near edge into a danger
+#: beside the lane, and a danger level with the VIP a flank: 20 against 29 for the code before, interleaved seed by seed
+#: (crowded 0-23 and random 0-3; -0.32 per walk, 95 % -0.89 to +0.25: within the spread, no walk above 4).
 ALLOWED_COLLISIONS = {"footpath": 0, "parked-cars": 0, "crowded": 6, "random": 6, "road-closure": 6}
 
 

@@ -55,3 +55,15 @@ def test_a_danger_just_beside_the_lane_is_the_flank_not_a_way_round():
     far, d = person(0.6, ahead_m=5.0)
     far.level = Level.WARNING
     assert flanking_side([(far, d)], LANE_HALF_M) == 0  # not yet a danger
+
+
+def test_a_danger_level_with_the_vip_is_the_flank_however_near_their_line():
+    """A person standing at the VIP's side, level with them (0.1 m behind their heels, 0.3 m right): not in
+    their lane ahead, but "Go right" walked the crowd walk's VIP into them."""
+    level, d = person(0.3, ahead_m=-0.1)
+    level.in_lane = False  # the lane is ahead of the VIP
+    assert flanking_side([(level, d)], LANE_HALF_M, level_m=0.5) == 1
+    assert flanking_side([(level, d)], LANE_HALF_M, level_m=0.0) == 0  # level counts only within the tolerance
+    behind, d = person(0.3, ahead_m=-0.8)
+    behind.in_lane = False
+    assert flanking_side([(behind, d)], LANE_HALF_M, level_m=0.5) == 0  # passed: behind them

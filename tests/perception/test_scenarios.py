@@ -282,3 +282,27 @@ def test_no_heading_towards_a_person_just_beside_the_lane():
     assert decision.flank == 1, decision.reasons
     assert decision.heading is not None and decision.heading.name != "right", decision.reasons
     assert decision.partition_mean_depth_m[2] > decision.partition_mean_depth_m[1]  # Algorithm 1 alone: "right"
+
+
+def test_the_way_round_is_not_past_the_near_edge_into_a_person_beside_the_lane():
+    """A person 2.2 m ahead just left of the VIP's line (passed on the right, the VIP's side) and another 1.7 m
+    ahead, 0.7 m right of it: "Go slightly right" round the first stepped the crowd walk's VIP into the second.
+    The way round turns to the far side, and the cue says so."""
+    from mission.cue_policy import _advice
+    from perception.local_planner import PlannerConfig
+    from perception.vip_model import VipModel
+    from sitl.world import SHIRT_COLOURS, Scenario, pedestrian, street
+
+    vip_east_m = 0.9
+    w = street()
+    w.add(pedestrian(2.2, vip_east_m - 0.1, SHIRT_COLOURS[0], name="person in the lane"))
+    w.add(pedestrian(1.7, vip_east_m + 0.8, SHIRT_COLOURS[1], name="person beside the lane"))
+    scene = Scenario("a person in the lane, another beside it", w, 0.0, vip_east_m, (-3.0, vip_east_m, -3.5))
+    frame = SyntheticCamera(scene.world).render(scene.drone_position_ned_m, scene.drone_yaw_rad, (0.0, vip_east_m), 0.0, 0.0)
+    config = PlannerConfig.for_guided_walk(VipModel(), 2.0)
+    decision = PerceptionPipeline(PipelineConfig(tracker="none", planner=config)).process(frame).decision
+    in_lane = next(a for a in decision.obstacles if a.in_lane)
+    assert in_lane.lateral_centre_m < 0.0  # left of the line: its near edge is on the right
+    assert decision.flank == 1, decision.reasons
+    assert decision.passing is not None and decision.passing.side == -1, decision.reasons
+    assert _advice(decision) in ("left", "slightly left"), decision.reasons
