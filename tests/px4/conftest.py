@@ -12,10 +12,10 @@ the API port 14549). PX4 runs in lockstep at real time or slower (0.7x on this
 Where the build is absent the tests are skipped with a one-line reason.
 
 A test that fails after PX4 itself reported one of its simulated sensors dead in flight ("Preflight
-Fail: No valid data from Baro 0" after arming, then "Failsafe: blind land": SIH's lockstep ran ahead
-of PX4's sensor pipeline on a starved CI host, seen once in CI) flies once more on a fresh PX4,
-listed as RERUN in the summary: such a flight says nothing about our code, which cannot stop PX4's
-baro. Any other failure fails at once.
+Fail: No valid data from Baro 0" after arming, then "Failsafe: blind land"; seen once in CI, not
+reproduced here, most likely SIH's lockstep on a starved host: PX4's later sih.cpp waits for the
+controllers "under CPU load") flies once more on a fresh PX4, listed as RERUN in the summary: such a
+flight says nothing about our code, which cannot stop PX4's baro. Any other failure fails at once.
 """
 
 from __future__ import annotations
