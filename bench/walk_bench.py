@@ -16,7 +16,10 @@ p50/p99/max: a lagging loop streams late setpoints); the follower's step and
 the camera render (wall ms, median/p99); where the CPU went, per thread (the
 walk loop and MAVSDK's callbacks, the mock, the camera and planner workers),
 and how much of one core the Python threads took together: they share one
-interpreter lock, so near 1.0 the process is bound by it; the walk's outcome
+interpreter lock, so near 1.0 the process is bound by it; CPU milliseconds per
+simulated second, of the process and by thread (a walk at K times real time
+needs K times that per wall second: a target the machine's cores cannot pay
+for needs less work per simulated second, not better pacing); the walk's outcome
 (arrived, collisions, in band, VIP in the image).
 
 Run:  .venv/bin/python bench/walk_bench.py [--modes free:2,lockstep:4,lockstep:10,lockstep:20] [--out DIR]
@@ -115,6 +118,11 @@ def one_walk(mode: str, speedup: float, instance: int, out: Path | None) -> dict
         "lockstep": {"stalls": gate.stalls, "mock_waited_wall_s": round(gate.held_wall_s, 1)} if gate is not None else None,
         "cpu_s": {"process": round(process_cpu, 1), "python_threads": round(python_cpu, 1), "by_thread": threads.by_role()},
         "python_cores": round(python_cpu / max(1e-6, wall), 2),
+        # CPU per simulated second over the whole run (set-up included: connecting, building the MPC): a walk at
+        # K times real time needs K times this per wall second, and the machine has os.cpu_count() cores' worth
+        "cpu_ms_per_sim_s": {"process": round(1000.0 * process_cpu / max(1e-6, r["duration_s"] or 0.0), 1),
+                             **{role: round(1000.0 * s / max(1e-6, r["duration_s"] or 0.0), 1)
+                                for role, s in threads.by_role().items()}},
         "arrived": r["arrived"], "vip_collisions": r["vip_collisions"], "in_band_share": r["in_band_share"],
         "vip_in_image_share": r["vip_in_image_share"], "cue_latency_s": r["cue_latency_s"],
     }
@@ -152,6 +160,11 @@ def main() -> int:
     print("\nCPU seconds by thread:")
     for r in runs:
         print(f"  {r['mode']:<13} process {r['cpu_s']['process']:5.1f}  {r['cpu_s']['by_thread']}")
+    cores = os.cpu_count() or 1
+    print(f"\nCPU ms per simulated second (whole run, set-up included); at 10x real time this machine has at most "
+          f"{100 * cores} ms ({cores} cores) for the process:")
+    for r in runs:
+        print(f"  {r['mode']:<13} {r['cpu_ms_per_sim_s']}")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "walk_bench.json").write_text(json.dumps(runs, indent=2))
     print(f"wrote {args.out / 'walk_bench.json'}")

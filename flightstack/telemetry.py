@@ -31,6 +31,16 @@ log = logging.getLogger("flightstack.telemetry")
 
 GROUND_SAMPLES = 30  # local positions while landed that make the take-off ground (1 s at PX4's 30 Hz)
 
+#: The rates the cache asks of the autopilot (MAVSDK ``set_rate_*``: SET_MESSAGE_INTERVAL on our link only) for
+#: the streams PX4's API link sends faster than anything here reads them: ATTITUDE at 100 Hz, GLOBAL_POSITION_INT
+#: at 50 Hz.  Each message is a Python callback through the event loop; at PX4's rates that is 194 a second
+#: (simulated), and in walks faster than real time MAVSDK's callback queue overflowed ("Dropping subscription
+#: callbacks": the newest telemetry waiting behind stale).  The 50 Hz control loop reads the yaw once a tick; the
+#: global position serves pre-flight checks, the fence and, on real PX4, the simulated camera's pose (20 Hz: at
+#: most 50 ms old).  With these, 114 callbacks a second; LOCAL_POSITION_NED stays at PX4's 30 Hz.
+STREAM_RATES_HZ: dict[str, float] = {"attitude_euler": 50.0, "position": 20.0}
+RATE_REQUEST_TIMEOUT_S = 3.0  # per stream: MAVSDK's command retries, then the autopilot's default rate stays
+
 
 @dataclass(frozen=True)
 class StatusText:
@@ -70,6 +80,24 @@ class TelemetryCache:
         ]
         for subscribe, handler in streams:
             self._tasks.append(asyncio.create_task(self._pump(subscribe, handler), name=f"telemetry-{handler.__name__}"))
+
+    async def request_rates(self, telemetry) -> dict[str, float]:
+        """Ask for :data:`STREAM_RATES_HZ`; a stream the autopilot refuses keeps its default (logged, not raised).
+
+        Returns the rates granted.  Why not raise: the cache works at any rate, only its cost changes.
+        """
+        granted: dict[str, float] = {}
+        for stream, rate_hz in STREAM_RATES_HZ.items():
+            try:
+                await asyncio.wait_for(getattr(telemetry, f"set_rate_{stream}")(rate_hz), RATE_REQUEST_TIMEOUT_S)
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:  # TelemetryError (denied, unsupported) or no answer in time
+                log.warning("the autopilot kept its own rate for %s (asked %g Hz): %s", stream, rate_hz,
+                            str(exc) or type(exc).__name__)
+            else:
+                granted[stream] = rate_hz
+        return granted
 
     async def stop(self) -> None:
         for task in self._tasks:

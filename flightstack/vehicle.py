@@ -114,6 +114,7 @@ class Vehicle:
         vehicle._cache.mark_connected(True)
         vehicle.link.start()
         try:
+            await vehicle._cache.request_rates(vehicle._telemetry)
             if wait_healthy:
                 await vehicle.wait_until_healthy(health_timeout_s)
         except BaseException:

@@ -149,3 +149,42 @@ async def test_a_companion_computer_gets_no_statustext_as_from_px4(sitl):
 async def test_a_missing_serial_device_is_a_clear_connection_error():
     with pytest.raises(ConnectionFailed, match="could not open serial:///dev/buddydrone-no-such-radio:57600"):
         await Vehicle.connect("serial:///dev/buddydrone-no-such-radio:57600", timeout_s=1.0)
+
+
+async def test_connect_asks_the_autopilot_for_the_telemetry_rates_it_reads_on_its_own_link_only(sitl):
+    """SET_MESSAGE_INTERVAL through MAVSDK: ATTITUDE 100 -> 50 Hz, GLOBAL_POSITION_INT 50 -> 20 Hz on the API link
+    (the callbacks through the event loop drop from 194 to 114 a second); the GCS link keeps PX4's rates."""
+    from flightstack.telemetry import STREAM_RATES_HZ
+
+    ap, instance = sitl(speedup=5.0)
+    api, gcs = ap.endpoints
+    assert api.streams.rate_hz("ATTITUDE") == 100.0 and api.streams.rate_hz("GLOBAL_POSITION_INT") == 50.0
+    vehicle = await Vehicle.connect(_url(instance), timeout_s=10.0)
+    try:
+        assert api.streams.rate_hz("ATTITUDE") == pytest.approx(STREAM_RATES_HZ["attitude_euler"], rel=1e-3)
+        assert api.streams.rate_hz("GLOBAL_POSITION_INT") == pytest.approx(STREAM_RATES_HZ["position"], rel=1e-3)
+        assert api.streams.rate_hz("LOCAL_POSITION_NED") == 30.0  # PX4's own: what the control loop reads
+        assert gcs.streams.rate_hz("ATTITUDE") == 50.0 and gcs.streams.rate_hz("GLOBAL_POSITION_INT") == 50.0
+        state = vehicle.state()
+        assert math.isfinite(state.yaw_rad) and state.global_position.valid
+    finally:
+        await vehicle.close()
+
+
+async def test_a_refused_rate_keeps_the_autopilots_default_and_says_so(caplog, monkeypatch):
+    """An autopilot that denies SET_MESSAGE_INTERVAL (or never answers) costs a warning, not the connection."""
+    import flightstack.telemetry as telemetry_module
+
+    class RefusingTelemetry:  # stands in for MAVSDK's TelemetryAsync: one rate denied, one never answered
+        async def set_rate_attitude_euler(self, rate_hz: float) -> None:
+            raise RuntimeError("COMMAND_DENIED")
+
+        async def set_rate_position(self, rate_hz: float) -> None:
+            await asyncio.sleep(3600)
+
+    monkeypatch.setattr(telemetry_module, "RATE_REQUEST_TIMEOUT_S", 0.2)
+    with caplog.at_level("WARNING", logger="flightstack.telemetry"):
+        granted = await telemetry_module.TelemetryCache().request_rates(RefusingTelemetry())
+    assert granted == {}
+    assert "kept its own rate for attitude_euler (asked 50 Hz): COMMAND_DENIED" in caplog.text
+    assert "kept its own rate for position (asked 20 Hz): TimeoutError" in caplog.text
