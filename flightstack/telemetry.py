@@ -35,7 +35,7 @@ GROUND_SAMPLES = 30  # local positions while landed that make the take-off groun
 #: the streams PX4's API link sends faster than anything here reads them: ATTITUDE at 100 Hz, GLOBAL_POSITION_INT
 #: at 50 Hz.  Each message is a Python callback through the event loop; at PX4's rates that is 194 a second
 #: (simulated), and in walks faster than real time MAVSDK's callback queue overflowed ("Dropping subscription
-#: callbacks": the newest telemetry waiting behind stale).  The 50 Hz control loop reads the yaw once a tick; the
+#: callbacks"; the queue is shared, so a STATUSTEXT may go as well as an attitude).  The 50 Hz loop reads yaw once a tick; the
 #: global position serves pre-flight checks, the fence and, on real PX4, the simulated camera's pose (20 Hz: at
 #: most 50 ms old).  With these, 114 callbacks a second; LOCAL_POSITION_NED stays at PX4's 30 Hz.
 STREAM_RATES_HZ: dict[str, float] = {"attitude_euler": 50.0, "position": 20.0}
